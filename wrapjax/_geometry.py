@@ -1,0 +1,72 @@
+"""Geometry of one cable at one pose, in the cable frame {O_i} (model.md sections 1-3).
+
+{O_i} is the link frame rotated about its z-axis by `rA` and raised by `h`, so that the
+attachment point is `A_i = (a, 0, 0)`. Every function here is written for one cable at one
+pose and broadcasts; batch with `vmap`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["CableGeometry", "cable_point", "cable_geometry", "to_world"]
+
+
+class CableGeometry(NamedTuple):
+    """The base point seen from the cable frame {O_i}.
+
+    Attributes:
+        x, y, z: coordinates of P_i in {O_i}.
+        rho: distance of P_i from the link axis (guarded: 2a where invalid).
+        t: tangent length sqrt(rho^2 - a^2) in the cross-section (0 where invalid).
+        phi: atan2(y, x), rad, in (-pi, pi]: angle of P_i seen from the axis, from A_i.
+        beta: acos(a / rho) = atan2(t, a), rad, half-angle of the tangent cone.
+        outside: rho > a (the base point is outside the cylinder; else no tangent exists).
+    """
+
+    x: jax.Array
+    y: jax.Array
+    z: jax.Array
+    rho: jax.Array
+    t: jax.Array
+    phi: jax.Array
+    beta: jax.Array
+    outside: jax.Array
+
+
+def cable_point(P_world: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array) -> jax.Array:
+    """Coordinates (3,) of the base point `P_world` (3,) in {O_i} for link rotation `R` (3, 3)."""
+    p_link = R.T @ P_world
+    c, s = jnp.cos(rA), jnp.sin(rA)
+    return jnp.stack([c * p_link[0] + s * p_link[1], -s * p_link[0] + c * p_link[1], p_link[2] - h])
+
+
+def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
+    """Tangent geometry of one cable from its base point `p_i` (3,) in {O_i}.
+
+    Branch-free, with the double-`where` guard: where the base point is inside or on the
+    cylinder the square roots and the angle are evaluated at safe stand-in values, so that
+    values and gradients stay finite (the sample is flagged by `outside`).
+    """
+    x, y, z = p_i[0], p_i[1], p_i[2]
+    rho2 = x * x + y * y
+    a2 = a * a
+    outside = rho2 > a2
+    rho2_s = jnp.where(outside, rho2, 4.0 * a2)
+    x_s = jnp.where(outside, x, 2.0 * a)
+    y_s = jnp.where(outside, y, 0.0)
+    rho = jnp.sqrt(rho2_s)
+    t = jnp.sqrt(rho2_s - a2)
+    phi = jnp.arctan2(y_s, x_s)
+    beta = jnp.arctan2(t, a)
+    return CableGeometry(x, y, z, rho, t, phi, beta, outside)
+
+
+def to_world(v_i: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array, point: bool) -> jax.Array:
+    """Maps a point (`point=True`) or a direction (3,) from {O_i} to the world frame."""
+    c, s = jnp.cos(rA), jnp.sin(rA)
+    v_link = jnp.stack([c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + (h if point else 0.0)])
+    return R @ v_link

@@ -1,0 +1,184 @@
+"""The robot description: a cylindrical link on a spherical joint and its cables.
+
+`Robot` is a JAX pytree whose array fields are the parameters a designer differentiates
+(`a`, `P`, `rA`, `h`, and the optional link length `L`). Validation runs only in the
+user-facing constructor, on concrete values; pytree reconstruction (inside `jit`, `grad`,
+optax updates) bypasses it, so gradient pytrees of any value are legal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Robot", "validate_robot_arrays"]
+
+_FIELDS = ("a", "P", "rA", "h", "L")
+
+
+def _float_dtype(dtype: Any) -> Any:
+    """The float dtype to store parameters in (JAX's default float when `dtype` is None)."""
+    if dtype is None:
+        return jnp.asarray(0.0).dtype
+    return jnp.dtype(dtype)
+
+
+def _as_float_array(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"Robot.{name}: expected numbers, got {value!r}") from exc
+    return arr
+
+
+def validate_robot_arrays(a: Any, P: Any, rA: Any, h: Any, L: Any = None) -> tuple:
+    """Checks a robot's parameters and returns them as float64 NumPy arrays.
+
+    Args:
+        a: () cylinder radius (length unit, e.g. cm), > 0.
+        P: (m, 3) cable base points in the world frame {O}.
+        rA: (m,) attachment angles about the link axis, rad.
+        h: (m,) attachment heights along the link axis, link frame.
+        L: optional () link length; then 0 <= h_i <= L.
+
+    Returns:
+        The tuple (a, P, rA, h, L) as NumPy float64 arrays (L may be None).
+
+    Raises:
+        ValueError: naming the field and the problem (shape, non-finite value, a <= 0,
+            a base point inside or on the cylinder for every pose: |P_i| <= a, heights
+            outside the link).
+    """
+    a_ = _as_float_array("a", a)
+    P_ = _as_float_array("P", P)
+    rA_ = _as_float_array("rA", rA)
+    h_ = _as_float_array("h", h)
+    if a_.shape != ():
+        raise ValueError(f"Robot.a: expected a scalar radius, got shape {a_.shape}")
+    if P_.ndim != 2 or P_.shape[1] != 3 or P_.shape[0] < 1:
+        raise ValueError(f"Robot.P: expected shape (m, 3) with m >= 1, got {P_.shape}")
+    m = P_.shape[0]
+    for name, arr in (("rA", rA_), ("h", h_)):
+        if arr.shape != (m,):
+            raise ValueError(
+                f"Robot.{name}: expected shape ({m},) to match P's {m} cables, got {arr.shape}"
+            )
+    for name, arr in (("a", a_), ("P", P_), ("rA", rA_), ("h", h_)):
+        if not np.all(np.isfinite(arr)):
+            bad = np.argwhere(~np.isfinite(arr))
+            raise ValueError(f"Robot.{name}: non-finite value at index {bad[0].tolist()}")
+    if a_ <= 0:
+        raise ValueError(f"Robot.a: the cylinder radius must be > 0, got {float(a_)}")
+    dist = np.linalg.norm(P_, axis=1)
+    inside = np.nonzero(dist <= a_)[0]
+    if inside.size:
+        i = int(inside[0])
+        raise ValueError(
+            f"Robot.P[{i}]: base point is inside or on the cylinder for every pose "
+            f"(|P| = {dist[i]:.6g} <= a = {float(a_):.6g}); it must satisfy rho > a"
+        )
+    L_ = None
+    if L is not None:
+        L_ = _as_float_array("L", L)
+        if L_.shape != () or not np.isfinite(L_) or L_ <= 0:
+            raise ValueError(f"Robot.L: expected a finite scalar link length > 0, got {L!r}")
+        out = np.nonzero((h_ < 0) | (h_ > L_))[0]
+        if out.size:
+            i = int(out[0])
+            raise ValueError(
+                f"Robot.h[{i}]: attachment height {h_[i]:.6g} is outside the link [0, {float(L_)}]"
+            )
+    return a_, P_, rA_, h_, L_
+
+
+@dataclasses.dataclass(frozen=True, init=False, eq=False)
+class Robot:
+    """A single-link cable robot: a cylinder of radius `a` on a spherical joint at the origin.
+
+    The link frame {Oc} has its z-axis along the cylinder axis. Cable i runs from the base
+    point `P[i]` (world frame {O}) to the attachment point
+    `A_i = (a cos rA[i], a sin rA[i], h[i])` (link frame). Lengths are in the user's unit
+    (the paper uses cm); angles in rad.
+
+    Attributes:
+        a: () cylinder radius.
+        P: (m, 3) base points, world frame.
+        rA: (m,) attachment angles, rad.
+        h: (m,) attachment heights, link frame.
+        L: optional () link length (the cylinder spans z in [0, L]); None = infinite.
+    """
+
+    a: jax.Array
+    P: jax.Array
+    rA: jax.Array
+    h: jax.Array
+    L: jax.Array | None
+
+    def __init__(self, a: Any, P: Any, rA: Any, h: Any, L: Any = None, *, dtype: Any = None):
+        """Validates the parameters and stores them as JAX arrays of `dtype`.
+
+        Args:
+            a: () radius, > 0.
+            P: (m, 3) base points in the world frame.
+            rA: (m,) attachment angles, rad.
+            h: (m,) attachment heights.
+            L: optional link length.
+            dtype: float dtype of the stored arrays (default: JAX's default float, float64
+                when `jax_enable_x64` is on).
+
+        Raises:
+            ValueError: on bad input, naming the field (see `validate_robot_arrays`).
+        """
+        vals = validate_robot_arrays(a, P, rA, h, L)
+        dt = _float_dtype(dtype)
+        for name, val in zip(_FIELDS, vals, strict=True):
+            object.__setattr__(self, name, None if val is None else jnp.asarray(val, dtype=dt))
+
+    @property
+    def m(self) -> int:
+        """Number of cables."""
+        return int(self.P.shape[0])
+
+    @property
+    def A_link(self) -> jax.Array:
+        """(m, 3) attachment points A_i in the link frame."""
+        return jnp.stack(
+            [self.a * jnp.cos(self.rA), self.a * jnp.sin(self.rA), self.h], axis=-1
+        )
+
+    def astype(self, dtype: Any) -> Robot:
+        """A copy with every parameter cast to `dtype` (e.g. `jnp.float32`)."""
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), self)
+
+    def replace(self, **changes: Any) -> Robot:
+        """A validated copy with some fields replaced (e.g. `robot.replace(h=new_h)`)."""
+        kw = {f: getattr(self, f) for f in _FIELDS}
+        kw.update(changes)
+        return Robot(**kw, dtype=self.P.dtype)
+
+    def __repr__(self) -> str:
+        L = None if self.L is None else float(np.asarray(self.L))
+        return f"Robot(m={self.m}, a={np.asarray(self.a)!r}, L={L}, dtype={self.P.dtype})"
+
+
+def _flatten_with_keys(r: Robot):
+    children = tuple((jax.tree_util.GetAttrKey(f), getattr(r, f)) for f in _FIELDS)
+    return children, None
+
+
+def _unflatten(_aux: None, children) -> Robot:
+    obj = object.__new__(Robot)
+    for name, val in zip(_FIELDS, children, strict=True):
+        object.__setattr__(obj, name, val)
+    return obj
+
+
+jax.tree_util.register_pytree_with_keys(
+    Robot, _flatten_with_keys, _unflatten, flatten_func=lambda r: (
+        tuple(getattr(r, f) for f in _FIELDS), None
+    )
+)

@@ -1,0 +1,206 @@
+"""Rollout: the wrap state carried along a trajectory with `jax.lax.scan`.
+
+A rollout is computed in three stages, only the second of which is sequential:
+
+1. the geometry of every cable at every (sub-)sample, in parallel;
+2. the discrete wrap-state recurrence (`wrap_transition`), a `lax.scan` over samples on
+   gradient-free scalars;
+3. the differentiable kinematics and Jacobians at every sample, in parallel, from the
+   geometry and the discrete states.
+
+So reverse-mode gradients never run through the scan, and the sequential part is cheap.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._geometry import cable_geometry, cable_point, to_world
+from ._jacobian import jacobian_closed_form
+from ._robot import Robot
+from ._rotations import interpolate_rotations, validate_rotations
+from ._state import WrapState
+from ._wrap_step import cable_kinematics, wrap_transition
+
+__all__ = ["RolloutOutput", "rollout", "step", "pose_kinematics"]
+
+DEFAULT_MAX_STEP_RAD = 0.5 * math.pi
+
+
+class RolloutOutput(NamedTuple):
+    """Per-sample kinematics of every cable along a trajectory.
+
+    Shapes are (T, m) or (T, m, 3) for T samples and m cables; lengths in the robot's unit.
+
+    Attributes:
+        length: cable length from P_i to A_i.
+        wrap_angle: wrap angle >= 0, rad (0 when free).
+        lam: int32 wrap direction in {-1, 0, +1}.
+        n: int32 completed revolutions.
+        leave_point: B_i in the world frame (= A_i when free).
+        direction: unit vector u_i of the straight segment at B_i, towards P_i, world frame.
+        pitch: helix pitch b_i (rise along the axis per rad of wrap), 0 when free.
+        jacobian: d length / d omega, omega the world-frame angular velocity of the link:
+            the closed form -(B_i x u_i) (model.md section 4).
+        valid: the sample is inside the model: base point outside the cylinder, history not
+            lost to coarse sampling, leave point on a finite link.
+    """
+
+    length: jax.Array
+    wrap_angle: jax.Array
+    lam: jax.Array
+    n: jax.Array
+    leave_point: jax.Array
+    direction: jax.Array
+    pitch: jax.Array
+    jacobian: jax.Array
+    valid: jax.Array
+
+
+def _geometry_all(robot: Robot, R: jax.Array):
+    """Cable geometry for R (T, 3, 3): CableGeometry of (T, m) arrays, and p_i (T, m, 3)."""
+    point = jax.vmap(cable_point, in_axes=(0, 0, 0, None))
+    p = jax.vmap(point, in_axes=(None, None, None, 0))(robot.P, robot.rA, robot.h, R)
+    geom = jax.vmap(jax.vmap(cable_geometry, in_axes=(0, None)), in_axes=(0, None))(p, robot.a)
+    return geom
+
+
+def _transition_scan(state0: WrapState, phi, beta, outside, max_step_rad: float):
+    """Runs the discrete recurrence over samples; returns (final state, per-sample states)."""
+
+    def body(s: WrapState, xs):
+        phi_t, beta_t, out_t = xs
+        tr = wrap_transition(s.lam, s.w, phi_t, beta_t, max_step_rad)
+        # Where the base point is inside the cylinder the state is held and marked lost.
+        lam = jnp.where(out_t, tr.lam, s.lam)
+        w = jnp.where(out_t, tr.w, s.w)
+        n = jnp.where(out_t, tr.n, s.n)
+        ok = s.ok & out_t & ~tr.ambiguous
+        new = WrapState(lam, n, w.astype(s.w.dtype), ok)
+        return new, new
+
+    return jax.lax.scan(body, state0, (phi, beta, outside))
+
+
+def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
+    """Differentiable kinematics at every sample (T, m) given the discrete states."""
+
+    def one(g, a, lam_i, w_i, rA, h, R_t):
+        kin = cable_kinematics(g, a, lam_i, w_i)
+        B = to_world(kin.B_i, rA, h, R_t, point=True)
+        u = to_world(kin.u_i, rA, h, R_t, point=False)
+        return kin.length, kin.w, B, u, kin.b, jacobian_closed_form(B, u)
+
+    per_cable = jax.vmap(one, in_axes=(0, None, 0, 0, 0, 0, None))
+    per_sample = jax.vmap(per_cable, in_axes=(0, None, 0, 0, None, None, 0))
+    return per_sample(geom, robot.a, lam, w_state, robot.rA, robot.h, R)
+
+
+def _check_inputs(robot: Robot, R: Any, state0: WrapState, substeps: int) -> None:
+    if not isinstance(robot, Robot):
+        raise TypeError(f"robot: expected a wrapjax.Robot, got {type(robot).__name__}")
+    validate_rotations(R, name="R")
+    m = robot.P.shape[0]
+    if not isinstance(state0, WrapState):
+        raise TypeError(f"state0: expected a wrapjax.WrapState, got {type(state0).__name__}")
+    for name in WrapState._fields:
+        shp = np.shape(getattr(state0, name))
+        if shp != (m,):
+            raise ValueError(f"state0.{name}: expected shape ({m},), got {shp}")
+    if not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps: expected an integer >= 1, got {substeps!r}")
+
+
+def rollout(
+    robot: Robot,
+    R: jax.Array,
+    state0: WrapState,
+    *,
+    substeps: int = 1,
+    max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+) -> tuple[WrapState, RolloutOutput]:
+    """Carries the wrap state along a trajectory of link rotations.
+
+    Sample `t` is evaluated from the state after sample `t - 1` (for `t = 0`, from
+    `state0`, normally `initial_state(robot, R[0], ...)`), so rollouts chain: pass the
+    returned state as `state0` of the next piece.
+
+    Between samples the branch of the wrap is chosen by continuity; this is only unambiguous
+    when the wrap angle changes by well under pi per sample. With `substeps > 1` the discrete
+    recurrence also visits `substeps - 1` rotations between each pair of samples along the
+    shortest rotation (outputs are still given at the samples). Any step whose wrap angle
+    changes by more than `max_step_rad` is flagged: `valid` becomes False for that cable from
+    there on (never silent aliasing). Works under `jit` and `vmap`.
+
+    Args:
+        robot: the robot.
+        R: (T, 3, 3) link-to-world rotations.
+        state0: the wrap state at `R[0]` (or after the sample before `R[0]`).
+        substeps: static number of sub-steps per interval for the branch choice.
+        max_step_rad: largest accepted change of a wrap angle per (sub-)step, rad.
+
+    Returns:
+        `(state_T, out)`: the state after the last sample and the per-sample
+        `RolloutOutput`.
+    """
+    _check_inputs(robot, R, state0, substeps)
+    R = jnp.asarray(R, dtype=robot.P.dtype)
+    geom = _geometry_all(robot, R)
+    if substeps == 1:
+        g_fine = jax.lax.stop_gradient(geom)
+    else:
+        R_fine = interpolate_rotations(jax.lax.stop_gradient(R), substeps)
+        g_fine = jax.lax.stop_gradient(_geometry_all(robot, R_fine))
+    state_T, states = _transition_scan(
+        jax.lax.stop_gradient(state0), g_fine.phi, g_fine.beta, g_fine.outside, max_step_rad
+    )
+    if substeps > 1:
+        states = jax.tree_util.tree_map(lambda x: x[::substeps], states)
+    length, w, B, u, b, jac = _kinematics_all(robot, R, geom, states.lam, states.w)
+    valid = states.ok & geom.outside
+    if robot.L is not None:
+        z_link = jnp.einsum("tmk,tk->tm", B, R[:, :, 2])
+        on_link = (z_link >= 0) & (z_link <= robot.L)
+        on_link = jax.lax.cummin(on_link.astype(jnp.int32), axis=0).astype(bool)
+        valid = valid & on_link
+        state_T = state_T._replace(ok=state_T.ok & on_link[-1])
+    out = RolloutOutput(length, w, states.lam, states.n, B, u, b, jac, valid)
+    return state_T, out
+
+
+def step(robot: Robot, state: WrapState, R: jax.Array, *, max_step_rad: float = DEFAULT_MAX_STEP_RAD):
+    """One wrap step at a single pose: `rollout` for T = 1.
+
+    Args:
+        robot: the robot.
+        state: the wrap state at the previous sample.
+        R: (3, 3) link-to-world rotation.
+        max_step_rad: see `rollout`.
+
+    Returns:
+        `(new_state, out)` with `out` a `RolloutOutput` of (m,) / (m, 3) arrays.
+    """
+    new_state, out = rollout(robot, jnp.asarray(R)[None], state, max_step_rad=max_step_rad)
+    return new_state, jax.tree_util.tree_map(lambda x: x[0], out)
+
+
+def pose_kinematics(robot: Robot, R: jax.Array, lam: jax.Array, w_state: jax.Array) -> RolloutOutput:
+    """Kinematics at one pose (3, 3) for a given discrete state (lam, w), with no history.
+
+    Useful for sweeps that fix each cable's branch; `valid` only checks the geometry.
+    """
+    R = jnp.asarray(R, dtype=robot.P.dtype)[None]
+    geom = _geometry_all(robot, R)
+    lam = jnp.asarray(lam, jnp.int32)[None]
+    w_state = jnp.asarray(w_state, robot.P.dtype)[None]
+    length, w, B, u, b, jac = _kinematics_all(robot, R, geom, lam, w_state)
+    n = jnp.floor(jax.lax.stop_gradient(w) / (2 * math.pi)).astype(jnp.int32)
+    # A free cable is only a valid path while its straight segment clears the link.
+    straight_ok = (lam != 0) | (jnp.abs(geom.phi) <= geom.beta)
+    out = RolloutOutput(length, w, lam, n, B, u, b, jac, geom.outside & straight_ok)
+    return jax.tree_util.tree_map(lambda x: x[0], out)

@@ -1,0 +1,161 @@
+"""The wrap step of one cable: the discrete state update and the cable's kinematics.
+
+The step is split in two pure, elementwise pieces:
+
+* `wrap_transition` updates the discrete wrap state (`lam`, `n`, wrap angle `w`) from the
+  previous state and the new geometry (paper sections 4-5). It is the only sequential part of
+  a rollout and carries no gradient.
+* `cable_kinematics` computes the differentiable kinematics (length, leave point, pitch,
+  direction) from the geometry and the chosen state.
+
+With `raw = lam * phi - beta` (phi in (-pi, pi]), every wrapped solution is
+`w = raw + 2 pi k` for an integer `k` (model.md section 3: `lam = +1` gives
+`(phi - beta) mod 2 pi + 2 pi n`, `lam = -1` gives `(-(phi + beta)) mod 2 pi + 2 pi n`).
+Continuity picks the `k` nearest the previous `w`; `n = floor(w / 2 pi)` is the paper's
+revolution count, which changes exactly when the leave point crosses the `+x_i` axis.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._geometry import CableGeometry
+
+__all__ = ["TWO_PI", "Transition", "wrap_transition", "CableKinematics", "cable_kinematics"]
+
+TWO_PI = 2.0 * math.pi
+
+
+class Transition(NamedTuple):
+    """Result of one discrete update (elementwise over cables).
+
+    Attributes:
+        lam: int32 new wrap direction in {-1, 0, +1}.
+        n: int32 revolution count floor(w / 2 pi) (0 when free).
+        w: wrap angle >= 0, rad (0 when free).
+        ambiguous: the step from the previous sample changed the leave-point angle by more
+            than `max_step_rad` (or entered a wrap further than that): the branch choice is
+            not trustworthy, the sampling is too coarse.
+    """
+
+    lam: jax.Array
+    n: jax.Array
+    w: jax.Array
+    ambiguous: jax.Array
+
+
+def wrap_transition(
+    lam_prev: jax.Array,
+    w_prev: jax.Array,
+    phi: jax.Array,
+    beta: jax.Array,
+    max_step_rad: float,
+) -> Transition:
+    """Discrete wrap-state update of one cable between two close samples.
+
+    Rules (model.md section 3, paper sections 4.2 and 5):
+    * wrapped (`lam != 0`): continue on the branch nearest `w_prev`; if that branch has
+      `w < 0` the leave point has passed the attachment point and the cable becomes free;
+    * free (`lam == 0`, or just released): the straight cable is valid while
+      `-beta <= phi <= beta`; past `+beta` it starts to wrap with `lam = +1`, past `-beta`
+      with `lam = -1`, from `w = 0`.
+
+    Args:
+        lam_prev: previous direction (int).
+        w_prev: previous wrap angle, rad.
+        phi: angle of the base point in {O_i}, rad, in (-pi, pi].
+        beta: tangent half-angle, rad.
+        max_step_rad: largest change of the wrap angle between samples accepted as
+            unambiguous.
+
+    Returns:
+        The new `Transition`.
+    """
+    lam_f = lam_prev.astype(phi.dtype)
+    raw = lam_f * phi - beta
+    k = jnp.round((w_prev - raw) / TWO_PI)
+    w_cont = raw + TWO_PI * k
+    wrapped_prev = lam_prev != 0
+    stays = wrapped_prev & (w_cont >= 0)
+    jump_ambiguous = wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad)
+
+    enter_pos = phi > beta
+    enter_neg = phi < -beta
+    lam_free = jnp.where(enter_pos, 1, jnp.where(enter_neg, -1, 0)).astype(jnp.int32)
+    w_free = jnp.where(enter_pos, phi - beta, jnp.where(enter_neg, -phi - beta, 0.0))
+    entry_ambiguous = (~stays) & (lam_free != 0) & (w_free > max_step_rad)
+
+    lam = jnp.where(stays, lam_prev, lam_free).astype(jnp.int32)
+    w = jnp.where(stays, w_cont, w_free)
+    n = jnp.floor(w / TWO_PI).astype(jnp.int32)
+    return Transition(lam, n, w, jump_ambiguous | entry_ambiguous)
+
+
+class CableKinematics(NamedTuple):
+    """Differentiable kinematics of one cable in its frame {O_i}.
+
+    Attributes:
+        length: total cable length from P_i to A_i (straight + helix).
+        w: wrap angle >= 0, rad (0 when free), differentiable.
+        B_i: (3,) leave point in {O_i} (= A_i when free).
+        u_i: (3,) unit direction of the straight segment at B_i, towards P_i, in {O_i}.
+        b: helix pitch (rise per rad of wrap); 0 when free.
+    """
+
+    length: jax.Array
+    w: jax.Array
+    B_i: jax.Array
+    u_i: jax.Array
+    b: jax.Array
+
+
+def _safe_norm(v: jax.Array) -> jax.Array:
+    """|v| with a finite gradient at v = 0 (double-where guard)."""
+    sq = jnp.sum(v * v, axis=-1)
+    nz = sq > 0
+    return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
+
+
+def cable_kinematics(
+    g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array
+) -> CableKinematics:
+    """Length, leave point, pitch and direction of one cable given its wrap state.
+
+    The integer branch `k` is recovered from the (gradient-free) state angle `w_state`, so
+    the returned `w = lam * phi - beta + 2 pi k` carries the gradient of the smooth branch.
+
+    Args:
+        g: geometry of the cable at this pose.
+        a: cylinder radius.
+        lam: wrap direction in {-1, 0, +1}.
+        w_state: wrap angle chosen by `wrap_transition`, rad.
+
+    Returns:
+        The cable's `CableKinematics`.
+    """
+    dtype = g.phi.dtype
+    wrapped = lam != 0
+    lam_f = lam.astype(dtype)
+    raw = lam_f * g.phi - g.beta
+    k = jax.lax.stop_gradient(jnp.round((w_state - raw) / TWO_PI))
+    w = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
+
+    unrolled = a * w + g.t
+    len_wrapped = _safe_norm(jnp.stack([unrolled, g.z]))
+    d_free = jnp.stack([g.x - a, g.y, g.z])
+    len_free = _safe_norm(d_free)
+    length = jnp.where(wrapped, len_wrapped, len_free)
+
+    denom = w + g.t / a
+    ok_denom = denom > 0
+    b = jnp.where(wrapped & ok_denom, g.z / jnp.where(ok_denom, denom, 1.0), 0.0)
+    ang = lam_f * w
+    B_i = jnp.stack([a * jnp.cos(ang), a * jnp.sin(ang), b * w])
+    d = jnp.stack([g.x, g.y, g.z]) - B_i
+    dn = _safe_norm(d)
+    u_i = d / jnp.where(dn > 0, dn, 1.0)
+    return CableKinematics(length, w, B_i, u_i, b)

@@ -33,14 +33,18 @@ def paper_robot(dtype=None) -> Robot:
 
 
 def paper_initial_state(robot: Robot | None = None, R0=None) -> WrapState:
-    """Table 4 initial state at `R0` (default identity).
+    """The Table 4 initial state.
 
-    The directions and wrap angles of Table 4 are the input; `n` is derived from the wrap
-    angle (the table's n = 1 for cable 3 contradicts its own wrap angle of 4.7380 rad).
+    With `R0` None (theta_z = 0, the pose of Table 4) the directions and wrap angles of
+    Table 4 are the input and `n` is derived from the wrap angle (the table's n = 1 for
+    cable 3 contradicts its own wrap angle of 4.7380 rad under eq. 27). At another `R0`
+    (e.g. trajectory 2's tilted start) the Table 4 directions are used with `n = 0`.
     """
     robot = paper_robot() if robot is None else robot
-    R0 = np.eye(3) if R0 is None else R0
-    return initial_state(robot, R0, np.array(PAPER_LAM0), wrap_angle=np.array(PAPER_W0))
+    lam = np.array(PAPER_LAM0)
+    if R0 is None:
+        return initial_state(robot, np.eye(3), lam, wrap_angle=np.array(PAPER_W0))
+    return initial_state(robot, R0, lam, n=np.zeros(4, dtype=int))
 
 
 def paper_trajectory(name: str = "z", step_deg: float = 0.5, dtype=None):

@@ -25,8 +25,9 @@ import mujoco
 import numpy as np
 
 # A site exactly on the cylinder surface can round to "inside" (MuJoCo then drops the wrap), so
-# attachment sites sit at radius a * (1 + ATTACH_RADIUS_EPS). The cable is tangent at A_i, so
-# this moves the length by O(a * eps^1.5) and the Jacobian by O(eps): far below test tolerance.
+# attachment sites sit at radius a * (1 + ATTACH_RADIUS_EPS). A wrapped cable is tangent at A_i,
+# so its length moves by O(a * eps^1.5); a free cable's length and Jacobian move by O(a * eps)
+# (~1e-12 here, the largest difference the tests see): far below the test tolerances.
 ATTACH_RADIUS_EPS = 1e-12
 
 # MuJoCo's wrap ignores the cylinder's half-length, but the geom needs a finite one; make it
@@ -128,10 +129,11 @@ def sidesite_wrapped(a: float, rA: float, h: float, angle: float) -> np.ndarray:
 
     For a wrap with direction ``lam``, wrap angle ``w`` and tangent half-angle ``beta``, use
     ``angle = lam * (w + beta) / 2``: the middle of the angular span from ``A_i`` to ``P_i``
-    on the wrap side. MuJoCo 4.0 picks the side whose arc the polyline
-    ``P_i -> sidesite -> A_i`` goes round; in the cross-section that is the sector between
-    the rays opposite ``A_i`` and opposite ``P_i``, whose middle this is (furthest from both
-    switching rays).
+    on the wrap side. MuJoCo 4.0 wraps the way round the polyline ``P_i -> sidesite -> A_i``
+    goes: in the cross-section, a sidesite anywhere in the open sector from the ray opposite
+    ``P_i`` to the ray opposite ``A_i`` (the sector holding the wrap arc) picks that side
+    (checked by ``test_sidesite_sector_rule``). This angle bisects the sector, so it is as far
+    as possible from both switching rays.
 
     Args:
         a: Cylinder radius.
@@ -195,6 +197,7 @@ class MujocoCables:
     """
 
     def __init__(self, a: float, P: np.ndarray, rA: np.ndarray, h: np.ndarray):
+        """Build and compile the model (arguments as in the class docstring)."""
         self.a = float(a)
         self.P = np.asarray(P, dtype=float)
         self.rA = np.asarray(rA, dtype=float)
@@ -218,8 +221,10 @@ class MujocoCables:
 
     def _ids(self, obj: mujoco.mjtObj):
         def lookup(prefix: str) -> np.ndarray:
-            return np.array([mujoco.mj_name2id(self.model, obj, f"{prefix}{i}")
-                             for i in range(self.m)])
+            return np.array(
+                [mujoco.mj_name2id(self.model, obj, f"{prefix}{i}") for i in range(self.m)]
+            )
+
         return lookup
 
     def set_sidesites(self, angles: np.ndarray) -> None:
@@ -230,7 +235,8 @@ class MujocoCables:
         """
         for i in range(self.m):
             self.model.site_pos[self._side[i]] = sidesite_wrapped(
-                self.a, self.rA[i], self.h[i], float(angles[i]))
+                self.a, self.rA[i], self.h[i], float(angles[i])
+            )
 
     def evaluate(self, R: np.ndarray) -> MujocoResult:
         """Run MuJoCo's position stage at link pose ``R`` and read the tendons.
@@ -242,16 +248,16 @@ class MujocoCables:
             The tendon quantities.
         """
         d = self.data
-        d.qpos[self._qadr:self._qadr + 4] = rotation_to_quat(R)
+        d.qpos[self._qadr : self._qadr + 4] = rotation_to_quat(R)
         mujoco.mj_fwdPosition(self.model, d)
         nv = self.model.nv
         # ten_J is sparse (CSR, structure in mjModel) since MuJoCo 3.6.
         dense = np.zeros((self.model.ntendon, nv))
         for t in range(self.model.ntendon):
             adr, nnz = self.model.ten_J_rowadr[t], self.model.ten_J_rownnz[t]
-            cols = self.model.ten_J_colind[adr:adr + nnz]
-            dense[t, cols] = d.ten_J[adr:adr + nnz]
-        jac_local = dense[self._tendon][:, self._dadr:self._dadr + 3]
+            cols = self.model.ten_J_colind[adr : adr + nnz]
+            dense[t, cols] = d.ten_J[adr : adr + nnz]
+        jac_local = dense[self._tendon][:, self._dadr : self._dadr + 3]
         xmat = d.xmat[self._link].reshape(3, 3).copy()
         leave = np.full((self.m, 3), np.nan)
         wrapped = np.zeros(self.m, dtype=bool)

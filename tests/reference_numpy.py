@@ -260,8 +260,10 @@ def reference_rollout(a, P, rA, h, R, lam0, w0) -> dict[str, np.ndarray]:
         Dict of arrays: ``length`` (T, m), ``wrap_angle`` (T, m), ``lam`` (T, m) int,
         ``n`` (T, m) int, ``leave_point`` (T, m, 3) in the world frame, ``jacobian``
         (T, m, 3) (row ``d length / d omega`` with ``omega`` the world-frame angular
-        velocity of the link) and ``valid`` (T, m) bool (False where ``rho <= a``; the
-        other outputs are NaN there and the state is carried unchanged).
+        velocity of the link), ``direction`` (T, m, 3) (unit vector from ``B_i`` to
+        ``P_i``, world frame), ``pitch`` (T, m) (eq. 29's ``b_i``, 0 when free) and
+        ``valid`` (T, m) bool (False where ``rho <= a``; the other outputs are NaN there
+        and the state is carried unchanged).
     """
     a = float(a)
     P = np.asarray(P, dtype=float)
@@ -277,6 +279,8 @@ def reference_rollout(a, P, rA, h, R, lam0, w0) -> dict[str, np.ndarray]:
         "n": np.zeros((T, m), dtype=int),
         "leave_point": np.full((T, m, 3), np.nan),
         "jacobian": np.full((T, m, 3), np.nan),
+        "direction": np.full((T, m, 3), np.nan),
+        "pitch": np.full((T, m), np.nan),
         "valid": np.zeros((T, m), dtype=bool),
     }
     for i in range(m):
@@ -301,6 +305,8 @@ def reference_rollout(a, P, rA, h, R, lam0, w0) -> dict[str, np.ndarray]:
             out["length"][k, i] = length
             out["leave_point"][k, i] = B_world
             out["jacobian"][k, i] = -np.cross(B_world, u)
+            out["direction"][k, i] = u
+            out["pitch"][k, i] = B_i[2] / w if lam != 0 else 0.0
     return out
 
 

@@ -36,8 +36,12 @@ def test_paper_trajectory_1_final_state_derived_by_hand():
     robot, theta, R, s0 = _paper_z()
     sT, out = rollout(robot, R, s0)
     b = BETA39
-    w_expect = [5 * math.pi - b, 3 * math.pi - math.pi / 6 - b, math.pi - b,
-                3 * math.pi - math.pi / 6 - b]
+    w_expect = [
+        5 * math.pi - b,
+        3 * math.pi - math.pi / 6 - b,
+        math.pi - b,
+        3 * math.pi - math.pi / 6 - b,
+    ]
     np.testing.assert_allclose(np.asarray(sT.w), w_expect, atol=1e-9)
     assert np.asarray(sT.lam).tolist() == [-1, -1, -1, -1]
     assert np.asarray(sT.n).tolist() == [2, 1, 0, 1]
@@ -45,8 +49,9 @@ def test_paper_trajectory_1_final_state_derived_by_hand():
     # Lengths from the unrolled helix: sqrt((a w + t)^2 + z^2), z = -h, t = sqrt(39^2 - 1).
     t = math.sqrt(39**2 - 1)
     h = np.array([14.2, 16.2, 20.2, 24.2])
-    np.testing.assert_allclose(np.asarray(out.length[-1]), np.hypot(np.array(w_expect) + t, h),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(out.length[-1]), np.hypot(np.array(w_expect) + t, h), rtol=1e-12
+    )
     # State changes (first sample in the new state), in degrees.
     lam = np.asarray(out.lam)
     deg = math.degrees
@@ -94,19 +99,23 @@ def test_vmap_equals_loop_and_chaining():
     for b in range(4):
         sT, out = rollout(robot, Rs[b], states[b])
         for f in ("lam", "n", "valid"):  # discrete: identical
-            np.testing.assert_array_equal(np.asarray(getattr(out_v, f)[b]),
-                                          np.asarray(getattr(out, f)), err_msg=f)
+            np.testing.assert_array_equal(
+                np.asarray(getattr(out_v, f)[b]), np.asarray(getattr(out, f)), err_msg=f
+            )
         for f in ("length", "wrap_angle", "leave_point", "jacobian", "direction", "pitch"):
             # vmap may reorder float operations: equal to a few ulp.
-            np.testing.assert_allclose(np.asarray(getattr(out_v, f)[b]),
-                                       np.asarray(getattr(out, f)), rtol=1e-13, atol=1e-13,
-                                       err_msg=f)
+            np.testing.assert_allclose(
+                np.asarray(getattr(out_v, f)[b]),
+                np.asarray(getattr(out, f)),
+                rtol=1e-13,
+                atol=1e-13,
+                err_msg=f,
+            )
         # Chaining two halves gives the same as one rollout.
         s_mid, o1 = rollout(robot, Rs[b, :60], states[b])
         _, o2 = rollout(robot, Rs[b, 60:], s_mid)
         np.testing.assert_array_equal(np.concatenate([o1.lam, o2.lam]), out.lam)
-        np.testing.assert_allclose(np.concatenate([o1.length, o2.length]), out.length,
-                                   rtol=1e-14)
+        np.testing.assert_allclose(np.concatenate([o1.length, o2.length]), out.length, rtol=1e-14)
 
 
 def test_coarse_with_substeps_equals_fine():
@@ -194,8 +203,12 @@ def test_properties_on_random_robots(seed):
     straight = np.linalg.norm(P[None] - A, axis=-1)
     assert np.all(length[valid] >= straight[valid] - 1e-12)
     # Continuity: |dL| <= |J| |d theta| (to first order), through every transition.
-    dtheta = np.array([np.arccos(np.clip((np.trace(Rs[t].T @ Rs[t + 1]) - 1) / 2, -1, 1))
-                       for t in range(len(Rs) - 1)])
+    dtheta = np.array(
+        [
+            np.arccos(np.clip((np.trace(Rs[t].T @ Rs[t + 1]) - 1) / 2, -1, 1))
+            for t in range(len(Rs) - 1)
+        ]
+    )
     jn = np.linalg.norm(np.asarray(out.jacobian), axis=-1)
     bound = np.maximum(jn[:-1], jn[1:]) * dtheta[:, None] * 1.05 + 1e-9
     both = valid[:-1] & valid[1:]
@@ -206,10 +219,10 @@ def test_properties_on_random_robots(seed):
     _, out_q = rollout(robot_q, np.einsum("ij,tjk->tik", Q, Rs), s0)
     np.testing.assert_array_equal(out_q.lam, out.lam)
     np.testing.assert_allclose(out_q.length, out.length, rtol=1e-12)
-    np.testing.assert_allclose(out_q.leave_point, np.einsum("ij,tmj->tmi", Q, out.leave_point),
-                               atol=1e-10)
-    np.testing.assert_allclose(out_q.jacobian, np.einsum("ij,tmj->tmi", Q, out.jacobian),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        out_q.leave_point, np.einsum("ij,tmj->tmi", Q, out.leave_point), atol=1e-10
+    )
+    np.testing.assert_allclose(out_q.jacobian, np.einsum("ij,tmj->tmi", Q, out.jacobian), atol=1e-9)
 
 
 def test_float32_agrees_with_float64():

@@ -19,8 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="wrapjax",
         description="Kinematics of cable robots whose cables wrap around their links.",
     )
-    parser.add_argument("--float32", action="store_true",
-                        help="compute in float32 (default: float64)")
+    parser.add_argument(
+        "--float32", action="store_true", help="compute in float32 (default: float64)"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _SUBCOMMANDS:
         try:

@@ -66,6 +66,8 @@ def paper_trajectory(name: str = "z", step_deg: float = 0.5, dtype=None):
         raise ValueError(f"trajectory: unknown name {name!r}; expected 'z' or 'tilted'")
     count = int(round(end / step_deg))
     theta = np.linspace(0.0, end, count + 1)
-    R = np.asarray(rot_z(jnp.deg2rad(jnp.asarray(theta, dtype=jnp.float64 if dtype is None else dtype))))
+    R = np.asarray(
+        rot_z(jnp.deg2rad(jnp.asarray(theta, dtype=jnp.float64 if dtype is None else dtype)))
+    )
     R = R @ np.asarray(rot_y(jnp.deg2rad(jnp.asarray(tilt, dtype=R.dtype))))
     return theta, jnp.asarray(R, dtype=dtype)

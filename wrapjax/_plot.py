@@ -23,8 +23,15 @@ def _plt():
     return plt
 
 
-def plot_lengths(x: Any, out, path: str | Path | None = None, *, xlabel: str = "theta_z (deg)",
-                 title: str = "Cable lengths", unit: str = "cm"):
+def plot_lengths(
+    x: Any,
+    out,
+    path: str | Path | None = None,
+    *,
+    xlabel: str = "theta_z (deg)",
+    title: str = "Cable lengths",
+    unit: str = "cm",
+):
     """Plots every cable's length against `x` (like the paper's Fig. 12).
 
     Segments where a cable is free are drawn dashed, wrapped ones solid, invalid samples
@@ -76,8 +83,15 @@ def helix_points(robot, R: Any, lam: int, w: float, b: float, i: int, count: int
     return pts_link @ np.asarray(R, dtype=np.float64).T
 
 
-def plot_configuration(robot, R: Any, out_t, path: str | Path | None = None, *,
-                       title: str = "Configuration", length: float | None = None):
+def plot_configuration(
+    robot,
+    R: Any,
+    out_t,
+    path: str | Path | None = None,
+    *,
+    title: str = "Configuration",
+    length: float | None = None,
+):
     """3D picture of the cylinder, the helices and the straight segments at one pose.
 
     Args:
@@ -106,30 +120,44 @@ def plot_configuration(robot, R: Any, out_t, path: str | Path | None = None, *,
     th, zz = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, length, 12))
     cyl = np.stack([a * np.cos(th), a * np.sin(th), zz], axis=-1) @ R.T
     helices = [
-        helix_points(robot, R, int(lam[i]), float(w[i]), float(b[i]), i,
-                     count=max(50, int(60 * w[i])))
-        if lam[i] != 0 else None
+        helix_points(
+            robot, R, int(lam[i]), float(w[i]), float(b[i]), i, count=max(50, int(60 * w[i]))
+        )
+        if lam[i] != 0
+        else None
         for i in range(robot.m)
     ]
     fig = plt.figure(figsize=(13, 6.5))
     lim = float(np.abs(P).max())
     axis_pt = R[:, 2] * length / 2
-    views = [("whole robot", (-lim, lim), (-lim, lim), (-lim / 2, 1.5 * lim)),
-             ("close-up of the link", *[(c - 3 * a, c + 3 * a) for c in axis_pt[:2]],
-              (axis_pt[2] - length / 2, axis_pt[2] + length / 2))]
+    views = [
+        ("whole robot", (-lim, lim), (-lim, lim), (-lim / 2, 1.5 * lim)),
+        (
+            "close-up of the link",
+            *[(c - 3 * a, c + 3 * a) for c in axis_pt[:2]],
+            (axis_pt[2] - length / 2, axis_pt[2] + length / 2),
+        ),
+    ]
     for k, (name, xl, yl, zl) in enumerate(views):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
-        ax.plot_surface(cyl[..., 0], cyl[..., 1], cyl[..., 2], color="0.7", alpha=0.35, lw=0,
-                        axlim_clip=True)
+        ax.plot_surface(
+            cyl[..., 0], cyl[..., 1], cyl[..., 2], color="0.7", alpha=0.35, lw=0, axlim_clip=True
+        )
         for i in range(robot.m):
             color = f"C{i}"
             if helices[i] is not None:
                 hp = helices[i]
                 ax.plot(hp[:, 0], hp[:, 1], hp[:, 2], color=color, lw=2, axlim_clip=True)
             seg = np.linspace(B[i], P[i], 400)  # dense, so clipping keeps the visible part
-            ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=color,
-                    lw=1.5, label=f"cable {i + 1}: lam={int(lam[i])}, w={w[i]:.3f} rad",
-                    axlim_clip=True)
+            ax.plot(
+                seg[:, 0],
+                seg[:, 1],
+                seg[:, 2],
+                color=color,
+                lw=1.5,
+                label=f"cable {i + 1}: lam={int(lam[i])}, w={w[i]:.3f} rad",
+                axlim_clip=True,
+            )
             ax.scatter(*B[i], color=color, marker="x")
             if k == 0:
                 ax.scatter(*P[i], color=color, marker="s")

@@ -146,9 +146,7 @@ class Robot:
     @property
     def A_link(self) -> jax.Array:
         """(m, 3) attachment points A_i in the link frame."""
-        return jnp.stack(
-            [self.a * jnp.cos(self.rA), self.a * jnp.sin(self.rA), self.h], axis=-1
-        )
+        return jnp.stack([self.a * jnp.cos(self.rA), self.a * jnp.sin(self.rA), self.h], axis=-1)
 
     def astype(self, dtype: Any) -> Robot:
         """A copy with every parameter cast to `dtype` (e.g. `jnp.float32`)."""
@@ -178,7 +176,8 @@ def _unflatten(_aux: None, children) -> Robot:
 
 
 jax.tree_util.register_pytree_with_keys(
-    Robot, _flatten_with_keys, _unflatten, flatten_func=lambda r: (
-        tuple(getattr(r, f) for f in _FIELDS), None
-    )
+    Robot,
+    _flatten_with_keys,
+    _unflatten,
+    flatten_func=lambda r: (tuple(getattr(r, f) for f in _FIELDS), None),
 )

@@ -53,8 +53,9 @@ def _read(path: str | Path) -> tuple[dict, list[dict], str]:
         raise ValueError(f"{where}: not valid TOML ({exc})") from exc
     unknown = set(doc) - _TOP_KEYS
     if unknown:
-        raise ValueError(f"{where}: unknown top-level key(s) {sorted(unknown)}; "
-                         f"expected {sorted(_TOP_KEYS)}")
+        raise ValueError(
+            f"{where}: unknown top-level key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}"
+        )
     if "robot" not in doc:
         raise ValueError(f"{where}: missing table [robot]")
     if "cable" not in doc or not isinstance(doc["cable"], list) or not doc["cable"]:
@@ -62,16 +63,20 @@ def _read(path: str | Path) -> tuple[dict, list[dict], str]:
     rob = doc["robot"]
     unknown = set(rob) - _ROBOT_KEYS
     if unknown:
-        raise ValueError(f"{where}: [robot]: unknown key(s) {sorted(unknown)}; "
-                         f"expected some of {sorted(_ROBOT_KEYS)}")
+        raise ValueError(
+            f"{where}: [robot]: unknown key(s) {sorted(unknown)}; "
+            f"expected some of {sorted(_ROBOT_KEYS)}"
+        )
     if "a" not in rob:
         raise ValueError(f"{where}: [robot]: missing key 'a' (cylinder radius)")
     cables = doc["cable"]
     for i, c in enumerate(cables):
         unknown = set(c) - _CABLE_KEYS
         if unknown:
-            raise ValueError(f"{where}: cable[{i}]: unknown key(s) {sorted(unknown)}; "
-                             f"expected some of {sorted(_CABLE_KEYS)}")
+            raise ValueError(
+                f"{where}: cable[{i}]: unknown key(s) {sorted(unknown)}; "
+                f"expected some of {sorted(_CABLE_KEYS)}"
+            )
         for key in ("P", "h"):
             if key not in c:
                 raise ValueError(f"{where}: cable[{i}]: missing key '{key}'")
@@ -109,17 +114,32 @@ def load_initial(path: str | Path) -> InitialSpec:
     _, cables, where = _read(path)
     lam = np.array([c.get("lam", 0) for c in cables])
     if any("wrap_angle" in c for c in cables):
-        missing = [i for i, c in enumerate(cables) if c.get("lam", 0) != 0 and "wrap_angle" not in c]
+        missing = [
+            i for i, c in enumerate(cables) if c.get("lam", 0) != 0 and "wrap_angle" not in c
+        ]
         if missing:
-            raise ValueError(f"{where}: cable[{missing[0]}]: wrapped cable needs 'wrap_angle' "
-                             "when other cables give one")
-        return {"lam": lam, "n": None,
-                "wrap_angle": np.array([float(c.get("wrap_angle", 0.0)) for c in cables])}
+            raise ValueError(
+                f"{where}: cable[{missing[0]}]: wrapped cable needs 'wrap_angle' "
+                "when other cables give one"
+            )
+        return {
+            "lam": lam,
+            "n": None,
+            "wrap_angle": np.array([float(c.get("wrap_angle", 0.0)) for c in cables]),
+        }
     return {"lam": lam, "n": np.array([c.get("n", 0) for c in cables]), "wrap_angle": None}
 
 
-def save_robot(robot: Robot, path: str | Path, *, lam: Any = None, n: Any = None,
-               wrap_angle: Any = None, name: str | None = None, units: str | None = None) -> None:
+def save_robot(
+    robot: Robot,
+    path: str | Path,
+    *,
+    lam: Any = None,
+    n: Any = None,
+    wrap_angle: Any = None,
+    name: str | None = None,
+    units: str | None = None,
+) -> None:
     """Writes `robot` (and optionally an initial state) as a TOML file `load_robot` reads."""
     import tomli_w
 

@@ -160,7 +160,7 @@ def test_base_point_entering_cylinder_is_flagged_and_finite():
     assert not bool(out.valid[-1, 0])
     for f in ("length", "wrap_angle", "leave_point", "jacobian", "direction", "pitch"):
         assert np.all(np.isfinite(np.asarray(getattr(out, f)))), f
-    g = jax.grad(lambda r: jnp.sum(wj.rollout(r, R, s0, substeps=4)[1].length))(robot)
+    g = jax.jit(jax.grad(lambda r: jnp.sum(wj.rollout(r, R, s0, substeps=4)[1].length)))(robot)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g))
 
 

@@ -12,7 +12,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["CableGeometry", "cable_point", "cable_geometry", "to_world"]
+__all__ = [
+    "CableGeometry",
+    "cable_point",
+    "cable_points",
+    "cable_geometry",
+    "to_world",
+    "to_world_components",
+]
 
 
 class CableGeometry(NamedTuple):
@@ -44,8 +51,33 @@ def cable_point(P_world: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array) -
     return jnp.stack([c * p_link[0] + s * p_link[1], -s * p_link[0] + c * p_link[1], p_link[2] - h])
 
 
+def cable_points(
+    P_world: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """`cable_point` of every cable at every pose, as components.
+
+    Args:
+        P_world: (m, 3) base points; rA, h: (m,).
+        R: (..., 3, 3) link-to-world rotations.
+
+    Returns:
+        (x, y, z), each (..., m): the base points in the cable frames. Written out in
+        components (no small matrix products, no (..., 3) minor axis), so that XLA fuses the
+        whole geometry into a few elementwise loops.
+    """
+    R = R[..., None, :, :]
+    p_link = [
+        R[..., 0, j] * P_world[:, 0] + R[..., 1, j] * P_world[:, 1] + R[..., 2, j] * P_world[:, 2]
+        for j in range(3)
+    ]
+    c, s = jnp.cos(rA), jnp.sin(rA)
+    return c * p_link[0] + s * p_link[1], -s * p_link[0] + c * p_link[1], p_link[2] - h
+
+
 def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
     """Tangent geometry of one cable from its base point `p_i` (3,) in {O_i}.
+
+    `p_i` may also be a triple `(x, y, z)` of arrays of any one shape (elementwise).
 
     Branch-free, with the double-`where` guard: where the base point is inside or on the
     cylinder the square roots and the angle are evaluated at safe stand-in values, so that
@@ -68,5 +100,21 @@ def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
 def to_world(v_i: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array, point: bool) -> jax.Array:
     """Maps a point (`point=True`) or a direction (3,) from {O_i} to the world frame."""
     c, s = jnp.cos(rA), jnp.sin(rA)
-    v_link = jnp.stack([c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + (h if point else 0.0)])
+    v_link = jnp.stack(
+        [c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + (h if point else 0.0)]
+    )
     return R @ v_link
+
+
+def to_world_components(v_i, rA: jax.Array, h: jax.Array, R: jax.Array, point: bool):
+    """`to_world` in components: `v_i` a triple of (..., m) arrays, R (..., 3, 3), rA, h (m,).
+
+    Returns the triple of world-frame components, each (..., m).
+    """
+    c, s = jnp.cos(rA), jnp.sin(rA)
+    v_link = (c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + (h if point else 0.0))
+    R = R[..., None, :, :]
+    return tuple(
+        R[..., j, 0] * v_link[0] + R[..., j, 1] * v_link[1] + R[..., j, 2] * v_link[2]
+        for j in range(3)
+    )

@@ -20,12 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import cable_geometry, cable_point, to_world
-from ._jacobian import jacobian_closed_form
+from ._geometry import CableGeometry, cable_geometry, cable_points, to_world_components
 from ._robot import Robot
 from ._rotations import interpolate_rotations, validate_rotations
 from ._state import WrapState
-from ._wrap_step import cable_kinematics, wrap_transition
+from ._wrap_step import cable_kinematics_components, wrap_transition
 
 __all__ = ["RolloutOutput", "rollout", "step", "pose_kinematics"]
 
@@ -62,12 +61,9 @@ class RolloutOutput(NamedTuple):
     valid: jax.Array
 
 
-def _geometry_all(robot: Robot, R: jax.Array):
-    """Cable geometry for R (T, 3, 3): CableGeometry of (T, m) arrays, and p_i (T, m, 3)."""
-    point = jax.vmap(cable_point, in_axes=(0, 0, 0, None))
-    p = jax.vmap(point, in_axes=(None, None, None, 0))(robot.P, robot.rA, robot.h, R)
-    geom = jax.vmap(jax.vmap(cable_geometry, in_axes=(0, None)), in_axes=(0, None))(p, robot.a)
-    return geom
+def _geometry_all(robot: Robot, R: jax.Array) -> CableGeometry:
+    """Cable geometry for R (..., 3, 3): a CableGeometry of (..., m) arrays."""
+    return cable_geometry(cable_points(robot.P, robot.rA, robot.h, R), robot.a)
 
 
 def _transition_scan(state0: WrapState, phi, beta, outside, max_step_rad: float):
@@ -88,17 +84,21 @@ def _transition_scan(state0: WrapState, phi, beta, outside, max_step_rad: float)
 
 
 def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
-    """Differentiable kinematics at every sample (T, m) given the discrete states."""
+    """Differentiable kinematics at every sample (..., m) given the discrete states.
 
-    def one(g, a, lam_i, w_i, rA, h, R_t):
-        kin = cable_kinematics(g, a, lam_i, w_i)
-        B = to_world(kin.B_i, rA, h, R_t, point=True)
-        u = to_world(kin.u_i, rA, h, R_t, point=False)
-        return kin.length, kin.w, B, u, kin.b, jacobian_closed_form(B, u)
-
-    per_cable = jax.vmap(one, in_axes=(0, None, 0, 0, 0, 0, None))
-    per_sample = jax.vmap(per_cable, in_axes=(0, None, 0, 0, None, None, 0))
-    return per_sample(geom, robot.a, lam, w_state, robot.rA, robot.h, R)
+    Written in components over whole (..., m) arrays (one elementwise loop for XLA); the
+    3-vectors are stacked on a last axis only for the outputs.
+    """
+    length, w, B_i, u_i, b = cable_kinematics_components(geom, robot.a, lam, w_state)
+    B = to_world_components(B_i, robot.rA, robot.h, R, point=True)
+    u = to_world_components(u_i, robot.rA, robot.h, R, point=False)
+    # jacobian_closed_form, -(B x u), per component.
+    jac = (
+        -(B[1] * u[2] - B[2] * u[1]),
+        -(B[2] * u[0] - B[0] * u[2]),
+        -(B[0] * u[1] - B[1] * u[0]),
+    )
+    return length, w, jnp.stack(B, axis=-1), jnp.stack(u, axis=-1), b, jnp.stack(jac, axis=-1)
 
 
 def _check_inputs(robot: Robot, R: Any, state0: WrapState, substeps: int) -> None:

@@ -25,7 +25,14 @@ import jax.numpy as jnp
 
 from ._geometry import CableGeometry
 
-__all__ = ["TWO_PI", "Transition", "wrap_transition", "CableKinematics", "cable_kinematics"]
+__all__ = [
+    "TWO_PI",
+    "Transition",
+    "wrap_transition",
+    "CableKinematics",
+    "cable_kinematics",
+    "cable_kinematics_components",
+]
 
 TWO_PI = 2.0 * math.pi
 
@@ -120,6 +127,15 @@ def _safe_norm(v: jax.Array) -> jax.Array:
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
 
 
+def _safe_norm_components(*v: jax.Array) -> jax.Array:
+    """`_safe_norm` of the vector whose components are `v`, elementwise."""
+    sq = v[0] * v[0]
+    for c in v[1:]:
+        sq = sq + c * c
+    nz = sq > 0
+    return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
+
+
 def cable_kinematics(
     g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array
 ) -> CableKinematics:
@@ -137,6 +153,18 @@ def cable_kinematics(
     Returns:
         The cable's `CableKinematics`.
     """
+    length, w, B_i, u_i, b = cable_kinematics_components(g, a, lam, w_state)
+    return CableKinematics(length, w, jnp.stack(B_i), jnp.stack(u_i), b)
+
+
+def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array):
+    """`cable_kinematics`, elementwise over arrays of any one shape, in components.
+
+    Returns:
+        `(length, w, (Bx, By, Bz), (ux, uy, uz), b)`, every entry of the geometry's shape:
+        the formulas of `cable_kinematics` written per component (no stacked 3-vectors), so
+        that a batch of cables and poses fuses into one elementwise loop.
+    """
     dtype = g.phi.dtype
     wrapped = lam != 0
     lam_f = lam.astype(dtype)
@@ -145,17 +173,25 @@ def cable_kinematics(
     w = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
 
     unrolled = a * w + g.t
-    len_wrapped = _safe_norm(jnp.stack([unrolled, g.z]))
-    d_free = jnp.stack([g.x - a, g.y, g.z])
-    len_free = _safe_norm(d_free)
+    len_wrapped = _safe_norm_components(unrolled, g.z)
+    len_free = _safe_norm_components(g.x - a, g.y, g.z)
     length = jnp.where(wrapped, len_wrapped, len_free)
 
     denom = w + g.t / a
     ok_denom = denom > 0
     b = jnp.where(wrapped & ok_denom, g.z / jnp.where(ok_denom, denom, 1.0), 0.0)
-    ang = lam_f * w
-    B_i = jnp.stack([a * jnp.cos(ang), a * jnp.sin(ang), b * w])
-    d = jnp.stack([g.x, g.y, g.z]) - B_i
-    dn = _safe_norm(d)
-    u_i = d / jnp.where(dn > 0, dn, 1.0)
-    return CableKinematics(length, w, B_i, u_i, b)
+    # The leave point's angle lam * w is, modulo 2 pi, phi - lam * beta (phi = atan2(y, x),
+    # beta = atan2(t, a), rho^2 = a^2 + t^2), so its cosine and sine are algebraic in the
+    # geometry: no transcendental, and no large-argument range reduction for many turns.
+    # A free cable has lam * w = 0.
+    x_s = jnp.where(g.outside, g.x, 2.0 * a)
+    y_s = jnp.where(g.outside, g.y, 0.0)
+    inv_rho2 = 1.0 / (g.rho * g.rho)
+    cos_ang = jnp.where(wrapped, (x_s * a + lam_f * (y_s * g.t)) * inv_rho2, 1.0)
+    sin_ang = jnp.where(wrapped, (y_s * a - lam_f * (x_s * g.t)) * inv_rho2, 0.0)
+    B_i = (a * cos_ang, a * sin_ang, b * w)
+    d = (g.x - B_i[0], g.y - B_i[1], g.z - B_i[2])
+    dn = _safe_norm_components(*d)
+    dn_s = jnp.where(dn > 0, dn, 1.0)
+    u_i = (d[0] / dn_s, d[1] / dn_s, d[2] / dn_s)
+    return length, w, B_i, u_i, b

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 _SUBCOMMANDS = ("paper", "rollout", "workspace", "design")
@@ -41,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    os.environ.setdefault("MPLBACKEND", "Agg")  # files only, no windows
     import jax
 
     jax.config.update("jax_enable_x64", not args.float32)

@@ -1,7 +1,8 @@
 """Pictures of rollouts: cable lengths along a trajectory and a 3D view of one configuration.
 
-matplotlib is imported lazily with the non-interactive Agg backend, so the library works
-without a display.
+matplotlib is imported lazily and its backend is left to the user (the `wrapjax` command
+sets `MPLBACKEND=Agg`; a notebook keeps its inline backend; with no display matplotlib falls
+back to Agg by itself).
 """
 
 from __future__ import annotations
@@ -15,9 +16,7 @@ __all__ = ["plot_lengths", "plot_configuration", "helix_points"]
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    """matplotlib.pyplot, imported on first use."""
     import matplotlib.pyplot as plt
 
     return plt

@@ -26,10 +26,9 @@ def plot_workspace_slices(result: Any, path: str | Path, *, max_slices: int = 4)
     Returns:
         The written path.
     """
-    import matplotlib
+    from ._plot import _plt
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _plt()
 
     g = result.grid
     ax0, ax1, ax2 = g.axes

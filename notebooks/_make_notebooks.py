@@ -1,0 +1,336 @@
+"""Writes the example notebooks (`python notebooks/_make_notebooks.py`).
+
+The .ipynb files are generated from the cell sources below (without outputs), so that the
+notebooks stay reviewable as code; both are committed. `tests/test_notebooks.py` executes
+every generated notebook top to bottom.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import nbformat
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+HERE = Path(__file__).resolve().parent
+
+def setup(extra: str = "", plots: str = "plot_configuration, plot_lengths",
+          pyplot: bool = True) -> str:
+    """The first code cell: imports, then float64 (before any array is made)."""
+    lines = ["import jax"]
+    if pyplot:
+        lines.append("import matplotlib.pyplot as plt")
+    lines += ["import numpy as np", "", "import wrapjax as wj"]
+    if extra:
+        lines.append(extra)
+    lines += [f"from wrapjax import {plots}", "",
+              'jax.config.update("jax_enable_x64", True)', "%matplotlib inline"]
+    return "\n".join(lines)
+
+
+def paper_example() -> nbformat.NotebookNode:
+    cells = [
+        new_markdown_cell("""\
+# 01 - The paper's validation example
+
+The 4-cable robot of the paper's section 6: a cylinder of radius `a = 1 cm` on a spherical
+joint at the origin, base points 39 cm out on the world x and y axes, attachment points at
+heights 14.2 to 24.2 cm (`shared/docs/model.md`, section 6). Cables 1 and 3 start
+wrapped almost a full turn (Table 4), cables 2 and 4 start free.
+
+This notebook rolls the robot along **trajectory 1** (`R = Rz(theta_z)`, `theta_z` from 0 to
+540 deg), plots the cable lengths against `theta_z` (the paper's Fig. 12) and draws the
+configuration in 3D."""),
+        new_code_cell(setup(pyplot=False)),
+        new_code_cell("""\
+robot = wj.paper_robot()
+print(robot)
+for i in range(robot.m):
+    P = np.asarray(robot.P[i])
+    print(f"cable {i + 1}: P = {P}, rA = {np.degrees(float(robot.rA[i])):6.1f} deg, "
+          f"h = {float(robot.h[i]):.1f} cm")"""),
+        new_markdown_cell("""\
+## Rollout of trajectory 1
+
+The wrap state (direction `lam`, revolutions `n`, wrap angle) is history: it starts from
+Table 4 and is carried from sample to sample by `wrapjax.rollout` (a `lax.scan` over the
+discrete recurrence, everything else in parallel). Samples every 0.5 deg."""),
+        new_code_cell("""\
+theta, R = wj.paper_trajectory("z", step_deg=0.5)
+state0 = wj.paper_initial_state(robot)
+state_T, out = jax.jit(wj.rollout)(robot, R, state0)
+print(f"{len(theta)} samples, all valid: {bool(np.all(np.asarray(out.valid)))}")
+print("initial state: lam =", np.asarray(state0.lam), " w =", np.round(np.asarray(state0.w), 4))
+print("final state:   lam =", np.asarray(state_T.lam), " n =", np.asarray(state_T.n),
+      " w =", np.round(np.asarray(state_T.w), 4))"""),
+        new_code_cell("""\
+# Where each cable changes state (direction lam, revolutions n) along the trajectory.
+lam, n = np.asarray(out.lam), np.asarray(out.n)
+for i in range(robot.m):
+    changes = np.nonzero((np.diff(lam[:, i]) != 0) | (np.diff(n[:, i]) != 0))[0] + 1
+    text = ", ".join(f"{theta[t]:.1f} deg: (lam, n) {lam[t - 1, i]:+d},{n[t - 1, i]} -> "
+                     f"{lam[t, i]:+d},{n[t, i]}" for t in changes)
+    print(f"cable {i + 1}: {text or 'no change'}")"""),
+        new_markdown_cell("## Cable lengths against `theta_z` (cf. the paper's Fig. 12)"),
+        new_code_cell("""\
+fig = plot_lengths(theta, out, title="Paper robot, trajectory 1")
+fig"""),
+        new_markdown_cell("""\
+## 3D configuration
+
+At the start (`theta_z = 0`, Table 4) and at the end (`theta_z = 540 deg`). Helices are the
+wrapped parts, straight lines run from the leave points `B_i` (x) to the base points `P_i`."""),
+        new_code_cell("""\
+first = jax.tree_util.tree_map(lambda x: x[0], out)
+fig = plot_configuration(robot, R[0], first, title="theta_z = 0 deg (Table 4)")
+fig"""),
+        new_code_cell("""\
+last = jax.tree_util.tree_map(lambda x: x[-1], out)
+fig = plot_configuration(robot, R[-1], last, title=f"theta_z = {theta[-1]:g} deg")
+fig"""),
+        new_markdown_cell("""\
+## The length Jacobian
+
+Row `i` of `d length / d omega` is `-(B_i x u_i)` (envelope theorem, model.md section 4).
+Autodiff through the closed-form length (with the discrete state held) agrees:"""),
+        new_code_cell("""\
+t = 300  # theta_z = 150 deg
+J_closed = np.asarray(out.jacobian[t])
+J_auto = np.asarray(jax.jit(wj.jacobian_autodiff)(robot, R[t], out.lam[t], out.wrap_angle[t]))
+print(np.round(J_closed, 5))
+print("max |closed form - autodiff| =", float(np.abs(J_closed - J_auto).max()))"""),
+    ]
+    return new_notebook(cells=cells, metadata=_metadata())
+
+
+def design_example() -> nbformat.NotebookNode:
+    cells = [
+        new_markdown_cell("""\
+# 03 - Designing the anchor points with optax
+
+**Task** (`wrapjax.design.paper_task()`, also `wrapjax design --paper`): the paper robot's
+link axis should sweep a **45 deg cone** about the world Z-axis,
+`R(psi) = Rz(psi) Ry(45 deg) Rz(-psi)`, `psi = 0..360 deg` (121 poses visited in order),
+starting from the Table 4 wrap directions (cables 1 and 3 wrapped, `n = 0`), and stay
+**wrench closure** (WC) at every pose: some strictly positive cable tensions hold the link
+in equilibrium, so any small torque can be resisted. The paper's design does this for only
+about three quarters of the cone.
+
+**Design variables**: base points `P` in the box `|x|, |y| <= 45`, `0 <= z <= 10` cm (a
+frame around the paper's base plane) and attachment heights `h` in `[5, 35]` cm. The
+constraints are enforced by projection after every adam step.
+
+**Smooth objective**: a smooth hinge on a per-pose WC margin (`closure_objective`): the
+margin combines the smallest entry of the self-stress `T* = P_null(W) 1` (for 4 cables
+`min T* > 0` *is* the WC condition) with the conditioning `sigma_min / sigma_rms` of the
+structure matrix `W = [B_i x u_i]`. The wrap state is recomputed from the design at every
+evaluation (fixed directions and turns at the first pose, wrap angles from the geometry) and
+carried along the path; it carries no gradient, so a step follows the gradient of the active
+smooth branch.
+
+**Honest measure**: the exact, non-smooth fraction of the 121 poses that are WC (null-space
+sign test, an LP for other cable counts), before and after - and on poses that were not
+optimised for."""),
+        new_code_cell(setup(plots="design, plot_configuration")),
+        new_code_cell("""\
+task = design.paper_task()
+print(task.description)
+before = design.wrench_closure_mask(task.robot, task.target)
+print(f"paper robot: {before.sum()} of {before.size} target poses are wrench closure "
+      f"({before.mean():.1%})")"""),
+        new_markdown_cell("## Optimise"),
+        new_code_cell("""\
+new, hist = design.optimize(task.robot, task.objective, steps=task.steps,
+                            optimizer=task.optimizer, constraints=task.constraints,
+                            params=task.params, progress=False)
+print(f"objective: {hist.objective[0]:.5f} -> {hist.objective[-1]:.6f} in {task.steps} steps")
+print("inside the box:", task.constraints.violation(new) == 0.0)
+fig, ax = plt.subplots(figsize=(6, 3.5))
+ax.semilogy(hist.objective)
+ax.set_xlabel("step")
+ax.set_ylabel("smooth objective")
+ax.set_title("closure_objective during the optimisation")
+ax.grid(True, alpha=0.3)"""),
+        new_markdown_cell("""\
+## Before / after, measured exactly
+
+On the 121 target poses, on a 4x denser sampling of the same cone, and on neighbouring
+cones (40 and 50 deg) that the optimiser never saw."""),
+        new_code_cell("""\
+res = design.compare(task.robot, new, task.objective, task.target,
+                     objective_values=hist.objective[[0, -1]])
+print("objective before/after:", np.round(res["objective"], 6))
+print(f"WC fraction on the target: {res['measure']['before']:.3f} -> "
+      f"{res['measure']['after']:.3f}")
+for tilt, count in ((45.0, 481), (40.0, 121), (50.0, 121)):
+    check = design.cone_target(tilt, count=count)
+    print(f"cone {tilt:g} deg, {count} poses: {design.closure_fraction(task.robot, check):.3f}"
+          f" -> {design.closure_fraction(new, check):.3f}")"""),
+        new_code_cell("""\
+# The smooth margin along the cone, and where the exact test says WC.
+pose_margins = jax.jit(jax.vmap(design.pose_margin))
+
+
+def margin(rob):
+    return pose_margins(design.structure_matrices(design.target_rollout(rob, task.target)))
+
+
+psi = np.linspace(0.0, 360.0, task.target.R.shape[0])
+after = design.wrench_closure_mask(new, task.target)
+fig, ax = plt.subplots(figsize=(7, 3.5))
+for rob, mask, label in ((task.robot, before, "paper design"), (new, after, "optimised")):
+    line, = ax.plot(psi, np.asarray(margin(rob)), label=f"{label} (WC {mask.mean():.0%})")
+    ax.plot(psi[~mask], np.asarray(margin(rob))[~mask], "x", color=line.get_color())
+ax.axhline(0.0, color="k", lw=0.8)
+ax.set_xlabel("psi (deg)")
+ax.set_ylabel("smooth WC margin")
+ax.set_title("x: not wrench closure (exact test)")
+ax.legend()
+ax.grid(True, alpha=0.3)"""),
+        new_markdown_cell("## The designs"),
+        new_code_cell("""\
+P0, P1 = np.asarray(task.robot.P), np.asarray(new.P)
+fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+ax1.add_patch(plt.Rectangle((-45, -45), 90, 90, fill=False, ls=":", color="0.5"))
+for i in range(new.m):
+    ax1.annotate("", xy=P1[i, :2], xytext=P0[i, :2], arrowprops=dict(arrowstyle="->"))
+    ax1.plot(*P0[i, :2], "o", color=f"C{i}", mfc="none")
+    ax1.plot(*P1[i, :2], "s", color=f"C{i}", label=f"cable {i + 1}: z = {P1[i, 2]:.1f} cm")
+ax1.set_aspect("equal")
+ax1.set_title("base points, top view (o: paper, s: optimised)")
+ax1.legend(fontsize=8)
+x = np.arange(new.m)
+ax2.bar(x - 0.2, np.asarray(task.robot.h), 0.4, label="paper")
+ax2.bar(x + 0.2, np.asarray(new.h), 0.4, label="optimised")
+ax2.set_xticks(x, [f"cable {i + 1}" for i in x])
+ax2.set_ylabel("attachment height h (cm)")
+ax2.legend()
+fig.tight_layout()"""),
+        new_code_cell("""\
+# The first target pose (psi = 0), which the paper design does not hold in wrench closure.
+out0 = jax.tree_util.tree_map(lambda x: x[0], design.target_rollout(task.robot, task.target))
+fig = plot_configuration(task.robot, task.target.R[0], out0,
+                         title=f"paper design, psi = 0 (WC: {bool(before[0])})")
+fig"""),
+        new_code_cell("""\
+out1 = jax.tree_util.tree_map(lambda x: x[0], design.target_rollout(new, task.target))
+fig = plot_configuration(new, task.target.R[0], out1,
+                         title=f"optimised design, psi = 0 (WC: {bool(after[0])})")
+fig"""),
+        new_markdown_cell("""\
+## Save and reload
+
+The optimised robot is written as TOML with the initial-state rule (directions and turns at
+the first target pose), and loads back exactly."""),
+        new_code_cell("""\
+wj.save_robot(new, "paper_optimised.toml", lam=task.target.lam0, n=task.target.n0,
+              name="paper, optimised for the 45 deg cone", units="cm")
+again = wj.load_robot("paper_optimised.toml")
+assert np.array_equal(np.asarray(again.P), np.asarray(new.P))
+assert design.closure_fraction(again, task.target) == res["measure"]["after"]
+print(open("paper_optimised.toml").read()[:400])"""),
+    ]
+    return new_notebook(cells=cells, metadata=_metadata())
+
+
+def workspace_example() -> nbformat.NotebookNode:
+    cells = [
+        new_markdown_cell("""\
+# 02 - Workspace maps and the recovered region
+
+For every pose of an orientation grid, `wrapjax.workspace` decides whether the link is in
+wrench closure (WC) under two models (model.md section 5):
+
+* **conventional**: straight cables only; a pose where any straight cable cuts the link
+  (interference) is discarded;
+* **wrapping-allowed**: the wrap-aware cable paths of `wrapjax` (helix + tangent segment);
+* **recovered** = wrapping-allowed and not conventional: the paper's headline region.
+
+The wrap state is history, so each map says which state it assumes. Here: the paper robot,
+link axis tilted by `tilt` towards azimuth `azimuth` (`R = Rz(azimuth) Ry(tilt)`, no spin),
+in mode `"continuation"`: every pose is reached from the home pose with the Table 4 state,
+first tilting, then turning in azimuth (`wrapjax.workspace` docstring), so the map is that of
+one stated family of paths. Mode `"enumerate"` instead tries every wrap branch at each pose
+(an upper bound over histories)."""),
+        new_code_cell("""\
+import jax
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Image, display
+
+import wrapjax as wj
+
+jax.config.update("jax_enable_x64", True)
+%matplotlib inline"""),
+        new_code_cell("""\
+robot = wj.paper_robot()
+grid = wj.tilt_grid(np.arange(0.0, 361.0, 5.0), np.arange(0.0, 91.0, 3.0), 0.0)
+res = wj.workspace(robot, grid, state0=wj.paper_initial_state(robot), progress=False)
+print(f"{res.poses} poses, mode {res.mode}")
+for key, val in res.fractions.items():
+    print(f"  {key:13s} {val:.3f} of the orientation volume "
+          f"({res.count_fractions[key]:.3f} of the grid points)")"""),
+        new_markdown_cell("""\
+## Maps
+
+Colour: the wrap-aware closure margin (0 = no closure); black contour: the conventional
+workspace's boundary; hatched: the recovered region."""),
+        new_code_cell("""\
+display(Image(filename=str(wj.plot_workspace(res, "workspace_tilt.png"))))"""),
+        new_code_cell("""\
+az, tilt = grid.axes[0], grid.axes[1]
+cat = np.zeros(res.conventional.shape[:2])
+cat[res.conventional[..., 0] & res.wrapping[..., 0]] = 1
+cat[res.recovered[..., 0]] = 2
+lost = res.conventional[..., 0] & ~res.wrapping[..., 0]
+cat[lost] = 3
+fig, ax = plt.subplots(figsize=(8, 3.8))
+cmap = plt.matplotlib.colors.ListedColormap(["0.9", "tab:blue", "tab:orange", "tab:red"])
+ax.pcolormesh(az, tilt, cat.T, cmap=cmap, vmin=-0.5, vmax=3.5, shading="nearest")
+ax.set_xlabel("azimuth (deg)")
+ax.set_ylabel("tilt (deg)")
+ax.set_title("grey: neither, blue: both models, orange: recovered (wrapping only), "
+             "red: conventional only", fontsize=9)
+fig.tight_layout()
+fig"""),
+        new_markdown_cell("""\
+## Without history: the best wrap branch at every pose
+
+`mode="enumerate"` tries lam in {0, +1, -1} with n = 0 for every cable at every pose, so it
+bounds what any history could reach with at most one partial turn per cable."""),
+        new_code_cell("""\
+res_any = wj.workspace(robot, grid, mode="enumerate", n_max=0, progress=False)
+for key in ("conventional", "wrapping", "recovered"):
+    print(f"  {key:13s} continuation {res.fractions[key]:.3f}   "
+          f"enumerate {res_any.fractions[key]:.3f}")"""),
+    ]
+    return new_notebook(cells=cells, metadata=_metadata())
+
+
+def _metadata() -> dict:
+    return {
+        "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"},
+        "language_info": {"name": "python"},
+    }
+
+
+NOTEBOOKS = {
+    "01_paper_example.ipynb": paper_example,
+    "02_workspace.ipynb": workspace_example,
+    "03_design.ipynb": design_example,
+}
+
+
+def main() -> None:
+    """Writes every notebook next to this script."""
+    for name, make in NOTEBOOKS.items():
+        nb = make()
+        for k, cell in enumerate(nb.cells):  # stable ids: regenerating gives the same file
+            cell["id"] = f"{name[:2]}-{k:02d}"
+        nbformat.validate(nb)
+        nbformat.write(nb, HERE / name)
+        print(f"wrote {HERE / name}")
+
+
+if __name__ == "__main__":
+    main()

@@ -53,8 +53,11 @@ def run(sizes=(10**5, 10**7), smoke: bool = False, chunk_size: int = 65536) -> l
         sizes, chunk_size = (2000,), 4096
     rows = []
     for size in sizes:
-        p = subprocess.run([sys.executable, "-c", _CHILD, str(int(size)), str(chunk_size)],
-                           capture_output=True, text=True)
+        p = subprocess.run(
+            [sys.executable, "-c", _CHILD, str(int(size)), str(chunk_size)],
+            capture_output=True,
+            text=True,
+        )
         if p.returncode != 0:
             rows.append({"poses": int(size), "error": p.stderr.strip().splitlines()[-1:]})
             continue

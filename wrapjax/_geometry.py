@@ -65,13 +65,18 @@ def cable_points(
         components (no small matrix products, no (..., 3) minor axis), so that XLA fuses the
         whole geometry into a few elementwise loops.
     """
+    # Each parameter is broadcast once: its reverse-mode cotangent is then one reduction over
+    # the poses rather than one per use (fewer, larger loops in the gradient).
+    shape = R.shape[:-2] + (P_world.shape[0],)
+    P = [jnp.broadcast_to(P_world[:, k], shape) for k in range(3)]
     R = R[..., None, :, :]
-    p_link = [
-        R[..., 0, j] * P_world[:, 0] + R[..., 1, j] * P_world[:, 1] + R[..., 2, j] * P_world[:, 2]
-        for j in range(3)
-    ]
-    c, s = jnp.cos(rA), jnp.sin(rA)
+    p_link = [R[..., 0, j] * P[0] + R[..., 1, j] * P[1] + R[..., 2, j] * P[2] for j in range(3)]
+    c, s = _broadcast_cos_sin(rA, shape)
     return c * p_link[0] + s * p_link[1], -s * p_link[0] + c * p_link[1], p_link[2] - h
+
+
+def _broadcast_cos_sin(rA: jax.Array, shape: tuple) -> tuple[jax.Array, jax.Array]:
+    return jnp.broadcast_to(jnp.cos(rA), shape), jnp.broadcast_to(jnp.sin(rA), shape)
 
 
 def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
@@ -111,8 +116,10 @@ def to_world_components(v_i, rA: jax.Array, h: jax.Array, R: jax.Array, point: b
 
     Returns the triple of world-frame components, each (..., m).
     """
-    c, s = jnp.cos(rA), jnp.sin(rA)
-    v_link = (c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + (h if point else 0.0))
+    shape = jnp.shape(v_i[0])
+    c, s = _broadcast_cos_sin(rA, shape)
+    lift = jnp.broadcast_to(h, shape) if point else 0.0
+    v_link = (c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + lift)
     R = R[..., None, :, :]
     return tuple(
         R[..., j, 0] * v_link[0] + R[..., j, 1] * v_link[1] + R[..., j, 2] * v_link[2]

@@ -173,7 +173,9 @@ def rollout(
     return state_T, out
 
 
-def step(robot: Robot, state: WrapState, R: jax.Array, *, max_step_rad: float = DEFAULT_MAX_STEP_RAD):
+def step(
+    robot: Robot, state: WrapState, R: jax.Array, *, max_step_rad: float = DEFAULT_MAX_STEP_RAD
+):
     """One wrap step at a single pose: `rollout` for T = 1.
 
     Args:
@@ -189,7 +191,9 @@ def step(robot: Robot, state: WrapState, R: jax.Array, *, max_step_rad: float = 
     return new_state, jax.tree_util.tree_map(lambda x: x[0], out)
 
 
-def pose_kinematics(robot: Robot, R: jax.Array, lam: jax.Array, w_state: jax.Array) -> RolloutOutput:
+def pose_kinematics(
+    robot: Robot, R: jax.Array, lam: jax.Array, w_state: jax.Array
+) -> RolloutOutput:
     """Kinematics at one pose (3, 3) for a given discrete state (lam, w), with no history.
 
     Useful for sweeps that fix each cable's branch; `valid` only checks the geometry.

@@ -14,8 +14,10 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 HERE = Path(__file__).resolve().parent
 
-def setup(extra: str = "", plots: str = "plot_configuration, plot_lengths",
-          pyplot: bool = True) -> str:
+
+def setup(
+    extra: str = "", plots: str = "plot_configuration, plot_lengths", pyplot: bool = True
+) -> str:
     """The first code cell: imports, then float64 (before any array is made)."""
     lines = ["import jax"]
     if pyplot:
@@ -23,8 +25,12 @@ def setup(extra: str = "", plots: str = "plot_configuration, plot_lengths",
     lines += ["import numpy as np", "", "import wrapjax as wj"]
     if extra:
         lines.append(extra)
-    lines += [f"from wrapjax import {plots}", "",
-              'jax.config.update("jax_enable_x64", True)', "%matplotlib inline"]
+    lines += [
+        f"from wrapjax import {plots}",
+        "",
+        'jax.config.update("jax_enable_x64", True)',
+        "%matplotlib inline",
+    ]
     return "\n".join(lines)
 
 

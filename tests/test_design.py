@@ -56,8 +56,9 @@ def test_gradients_match_central_differences(cone):
         design.box_penalty(lo=(-38.0, -38.0, -1.0), hi=(38.0, 38.0, 1.0)),
         design.height_penalty(15.0, 22.0),
     ]
-    combined = design.weighted_sum([(1.0, rollout_objectives[0]), (0.01, rollout_objectives[3]),
-                                    (2.0, penalties[0])])
+    combined = design.weighted_sum(
+        [(1.0, rollout_objectives[0]), (0.01, rollout_objectives[3]), (2.0, penalties[0])]
+    )
 
     def values(robot):
         # One rollout for all (compiles once): each objective's own smooth part.
@@ -92,10 +93,9 @@ def test_gradients_match_central_differences(cone):
             # Central differences are only meaningful on one smooth branch.
             sp, sm = _states(rp, cone), _states(rm, cone)
             assert all(np.array_equal(x, y) for x, y in zip(sp, sm, strict=True))
-            fd = (np.asarray(vgrad(rp, eye[0])[0][1]) - np.asarray(vgrad(rm, eye[0])[0][1]))
+            fd = np.asarray(vgrad(rp, eye[0])[0][1]) - np.asarray(vgrad(rm, eye[0])[0][1])
             fd = fd / (2 * eps)
-            ad = [sum(float(jnp.sum(getattr(g, f) * getattr(d, f))) for f in FIELDS)
-                  for g in grads]
+            ad = [sum(float(jnp.sum(getattr(g, f) * getattr(d, f))) for f in FIELDS) for g in grads]
             np.testing.assert_allclose(ad, fd, rtol=2e-5, atol=1e-7)
 
 
@@ -108,8 +108,9 @@ def test_margin_sign_is_exact_wrench_closure_for_four_cables():
     exact_lp = np.array([_wc_lp(W, 0.0) for W in Ws])
     np.testing.assert_array_equal(exact_null, exact_lp)
     assert 5 < exact_null.sum() < 55
-    tension = jax.jit(jax.vmap(lambda W: design.pose_margin(W, temperature=1e-4,
-                                                            tension_temperature=1e-4)))
+    tension = jax.jit(
+        jax.vmap(lambda W: design.pose_margin(W, temperature=1e-4, tension_temperature=1e-4))
+    )
     q = np.asarray(tension(jnp.asarray(Ws)))
     np.testing.assert_array_equal(q > 0, exact_null)
     five = rng.normal(size=(3, 5))
@@ -124,8 +125,9 @@ def test_optimizer_reaches_the_symmetric_optimum():
     robot = wj.Robot(1.0, P, rA, [20.0, 18.0, 23.0, 21.0])
     target = design.Target(R=np.eye(3)[None], lam0=np.zeros(4, int), n0=None)
     objective = design.tension_spread_objective(target)
-    new, hist = design.optimize(robot, objective, steps=250, params=("h",),
-                                optimizer=optax.adam(0.1), progress=False)
+    new, hist = design.optimize(
+        robot, objective, steps=250, params=("h",), optimizer=optax.adam(0.1), progress=False
+    )
     assert hist.objective.shape == (251,)
     assert hist.objective[-1] < 1e-9 < hist.objective[0]
     assert np.ptp(np.asarray(new.h)) < 1e-3
@@ -155,8 +157,15 @@ def test_constraints_hold_at_every_step():
     def pull(rob):
         return jnp.sum((rob.P - P_far) ** 2) + jnp.sum((rob.h - h_far) ** 2)
 
-    new, hist = design.optimize(task.robot, pull, steps=300, constraints=box,
-                                optimizer=optax.adam(1.0), progress=False, callback=check)
+    new, hist = design.optimize(
+        task.robot,
+        pull,
+        steps=300,
+        constraints=box,
+        optimizer=optax.adam(1.0),
+        progress=False,
+        callback=check,
+    )
     assert seen == list(range(1, 301))
     assert np.all(np.diff(hist.objective[-50:]) <= 1e-9)
     np.testing.assert_allclose(np.asarray(new.P), np.clip(P_far, box.P_lo, box.P_hi), atol=1e-3)
@@ -170,8 +179,9 @@ def test_constraints_hold_at_every_step():
 def test_link_length_bounds_heights():
     base = wj.paper_robot()
     robot = wj.Robot(base.a, base.P, base.rA, base.h, L=30.0)
-    new, _ = design.optimize(robot, lambda r: -jnp.sum(r.h), steps=50,
-                             optimizer=optax.sgd(1.0), progress=False)
+    new, _ = design.optimize(
+        robot, lambda r: -jnp.sum(r.h), steps=50, optimizer=optax.sgd(1.0), progress=False
+    )
     np.testing.assert_allclose(np.asarray(new.h), 30.0)
 
 
@@ -188,10 +198,8 @@ def test_cli_paper_json_improves_and_round_trips(tmp_path):
     assert meas["name"] == "wrench_closure_fraction"
     assert meas["after"] > meas["before"]
     loaded = wj.load_robot(out_path)
-    np.testing.assert_allclose(np.asarray(loaded.P), np.asarray(res["robot"]["P"]), rtol=0,
-                               atol=0)
-    np.testing.assert_allclose(np.asarray(loaded.h), np.asarray(res["robot"]["h"]), rtol=0,
-                               atol=0)
+    np.testing.assert_allclose(np.asarray(loaded.P), np.asarray(res["robot"]["P"]), rtol=0, atol=0)
+    np.testing.assert_allclose(np.asarray(loaded.h), np.asarray(res["robot"]["h"]), rtol=0, atol=0)
     init = wj.load_initial(out_path)
     np.testing.assert_array_equal(init["lam"], [-1, 0, 1, 0])
     # The written robot, reloaded, gives the same exact measure.
@@ -200,7 +208,8 @@ def test_cli_paper_json_improves_and_round_trips(tmp_path):
     # ...and can be optimised again from the file (a user robot, short run).
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        rc = main(["design", str(out_path), "--steps", "2", "--objective", "travel",
-                   "--no-progress"])
+        rc = main(
+            ["design", str(out_path), "--steps", "2", "--objective", "travel", "--no-progress"]
+        )
     assert rc == 0
     assert "wrench-closure fraction" in buf.getvalue()

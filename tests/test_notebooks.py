@@ -28,16 +28,23 @@ def test_notebooks_are_generated():
             cell["id"] = f"{name[:2]}-{k:02d}"
         on_disk = nbformat.read(NOTEBOOK_DIR / name, as_version=4)
         assert [c.source for c in on_disk.cells] == [c.source for c in nb.cells], (
-            f"{name} is out of date: run python notebooks/_make_notebooks.py")
+            f"{name} is out of date: run python notebooks/_make_notebooks.py"
+        )
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
     """Every cell runs without error (in a temporary folder, so outputs land there)."""
     nb = nbformat.read(path, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                                     resources={"metadata": {"path": str(tmp_path)}})
+    client = nbclient.NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
     client.execute()  # raises CellExecutionError on the first failing cell
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-              if o.get("output_type") == "error"]
+    errors = [
+        o
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if o.get("output_type") == "error"
+    ]
     assert not errors

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from _cases import rodrigues
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import wrapjax as wj
@@ -184,7 +184,7 @@ def test_finite_link_flags_slide_off():
     assert bool(out.valid[t_off - 1, 0]) and not np.asarray(out.valid[t_off:, 0]).any()
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)  # reproducible in CI
 @given(seed=st.integers(0, 10_000))
 def test_properties_on_random_robots(seed):
     """length >= |P - A|; continuity along a fine trajectory; scene-rotation invariance."""
@@ -195,7 +195,10 @@ def test_properties_on_random_robots(seed):
     P = dirs / np.linalg.norm(dirs, axis=1, keepdims=True) * rng.uniform(20, 50, size=(m, 1))
     robot = wj.Robot(a=a, P=P, rA=rng.uniform(0, TWO_PI, m), h=rng.uniform(5, 30, m))
     Rs = _random_trajectories(rng, B=1, T=200, scale=0.01)[0]
-    s0 = wj.initial_state(robot, Rs[0], np.where(rng.random(m) < 0.5, 1, -1))
+    try:
+        s0 = wj.initial_state(robot, Rs[0], np.where(rng.random(m) < 0.5, 1, -1))
+    except ValueError:  # a base point inside the cylinder at the first pose: no path exists
+        assume(False)
     _, out = rollout(robot, Rs, s0)
     valid = np.asarray(out.valid)
     length = np.asarray(out.length)

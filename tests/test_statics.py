@@ -17,9 +17,14 @@ def _ref_margin(W):
     m = W.shape[1]
     c = np.zeros(m + 1)
     c[-1] = -1
-    r = linprog(c, A_ub=np.hstack([-np.eye(m), np.ones((m, 1))]), b_ub=np.zeros(m),
-                A_eq=np.hstack([W, np.zeros((3, 1))]), b_eq=np.zeros(3),
-                bounds=[(None, 1)] * m + [(-1, None)])
+    r = linprog(
+        c,
+        A_ub=np.hstack([-np.eye(m), np.ones((m, 1))]),
+        b_ub=np.zeros(m),
+        A_eq=np.hstack([W, np.zeros((3, 1))]),
+        b_eq=np.zeros(3),
+        bounds=[(None, 1)] * m + [(-1, None)],
+    )
     return max(-r.fun, 0.0)
 
 
@@ -83,10 +88,21 @@ def test_feasible_and_min_norm_vs_scipy():
         assert np.all(T >= lo - 1e-9) and np.all(T <= hi + 1e-9)
         if lp.status == 0:
             n_ok += 1
-            q = minimize(lambda x: x @ x, lp.x, jac=lambda x: 2 * x, method="SLSQP",
-                         constraints=[{"type": "eq", "fun": lambda x, i=i: Ws[i] @ x + wext[i],
-                                       "jac": lambda x, i=i: Ws[i]}],
-                         bounds=[(lo, hi)] * m, options={"ftol": 1e-15, "maxiter": 500})
+            q = minimize(
+                lambda x: x @ x,
+                lp.x,
+                jac=lambda x: 2 * x,
+                method="SLSQP",
+                constraints=[
+                    {
+                        "type": "eq",
+                        "fun": lambda x, i=i: Ws[i] @ x + wext[i],
+                        "jac": lambda x, i=i: Ws[i],
+                    }
+                ],
+                bounds=[(lo, hi)] * m,
+                options={"ftol": 1e-15, "maxiter": 500},
+            )
             np.testing.assert_allclose(T, q.x, atol=1e-6)
             assert float(res.residual[i]) < 1e-9
     assert 0 < n_ok < N

@@ -63,8 +63,7 @@ def test_chunked_equals_unchunked(paper, cont):
 def test_home_pose_matches_rollout(paper, cont):
     # Grid pose (azimuth 0, tilt 0, spin 0) is the home pose: margin from the Table 4 state.
     robot, s0 = paper
-    W = jax.jit(lambda: wj.structure_matrix(wj.pose_kinematics(robot, np.eye(3), s0.lam,
-                                                                s0.w)))()
+    W = jax.jit(lambda: wj.structure_matrix(wj.pose_kinematics(robot, np.eye(3), s0.lam, s0.w)))()
     i0 = int(np.argmin(np.abs(GRID["azimuth"])))
     ref = jax.jit(wj.wrench_closure)(W).margin
     np.testing.assert_allclose(cont.margin[i0, 0, 1], ref, atol=1e-12)
@@ -99,8 +98,18 @@ def test_bad_inputs_refused(paper):
 
 def test_cli_paper_json(tmp_path, capsys):
     out = tmp_path / "map.png"
-    rc = main(["workspace", "--paper", "--a0=-180:180:9", "--a1=0:60:3", "--a2=-60,0",
-               "--json", "--out", str(out)])
+    rc = main(
+        [
+            "workspace",
+            "--paper",
+            "--a0=-180:180:9",
+            "--a1=0:60:3",
+            "--a2=-60,0",
+            "--json",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     d = json.loads(capsys.readouterr().out)
     assert d["poses"] == 54 and d["grid"]["kind"] == "tilt"
@@ -128,9 +137,11 @@ print("OK")
 
 
 def test_sharded_equals_unsharded():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu")
-    p = subprocess.run([sys.executable, "-c", _SHARD_SCRIPT], env=env, capture_output=True,
-                       text=True, timeout=300)
+    env = dict(
+        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", _SHARD_SCRIPT], env=env, capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     assert "OK" in p.stdout

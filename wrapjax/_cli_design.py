@@ -12,37 +12,68 @@ _OBJECTIVES = ("closure", "closure-worst", "spread", "travel")
 def add_parser(sub) -> None:
     """Registers the `design` sub-command."""
     p = sub.add_parser(
-        "design", help="optimise base points and attachment heights with optax",
+        "design",
+        help="optimise base points and attachment heights with optax",
         description="Optimises a robot's base points P and attachment heights h for a target "
         "path of poses (a cone swept by the link axis) and reports the smooth objective and the "
         "exact wrench-closure fraction of the target before and after. --paper runs the "
-        "documented default task on the paper robot (see wrapjax.design.paper_task).")
-    p.add_argument("robot", nargs="?", help="robot TOML file (its lam / n or wrap_angle give the "
-                   "initial wrap directions and turns at the first pose)")
-    p.add_argument("--paper", action="store_true",
-                   help="the default task on the paper robot (no ROBOT needed)")
-    p.add_argument("--objective", choices=_OBJECTIVES, default=None,
-                   help="closure: smooth hinge on the wrench-closure margin (default); "
-                   "closure-worst: soft minimum of the margin; spread: tension spread; "
-                   "travel: winch travel (length range)")
+        "documented default task on the paper robot (see wrapjax.design.paper_task).",
+    )
+    p.add_argument(
+        "robot",
+        nargs="?",
+        help="robot TOML file (its lam / n or wrap_angle give the "
+        "initial wrap directions and turns at the first pose)",
+    )
+    p.add_argument(
+        "--paper", action="store_true", help="the default task on the paper robot (no ROBOT needed)"
+    )
+    p.add_argument(
+        "--objective",
+        choices=_OBJECTIVES,
+        default=None,
+        help="closure: smooth hinge on the wrench-closure margin (default); "
+        "closure-worst: soft minimum of the margin; spread: tension spread; "
+        "travel: winch travel (length range)",
+    )
     p.add_argument("--steps", type=int, default=None, help="optimiser steps (default 150)")
-    p.add_argument("--lr", type=float, default=None,
-                   help="adam learning rate, length unit per step (default 0.2 with --paper, "
-                   "else 0.5%% of the largest |P|)")
+    p.add_argument(
+        "--lr",
+        type=float,
+        default=None,
+        help="adam learning rate, length unit per step (default 0.2 with --paper, "
+        "else 0.5%% of the largest |P|)",
+    )
     p.add_argument("--tilt", type=float, default=45.0, help="cone half-angle, deg (default 45)")
     p.add_argument("--count", type=int, default=121, help="samples of the target (default 121)")
     p.add_argument("--sweep", type=float, default=360.0, help="swept angle, deg (default 360)")
-    p.add_argument("--spin", action="store_true",
-                   help="R = Rz(psi) Ry(tilt) (the link spins) instead of "
-                   "Rz(psi) Ry(tilt) Rz(-psi)")
-    p.add_argument("--params", default="P,h",
-                   help="comma-separated design variables among a, P, rA, h (default P,h)")
-    p.add_argument("--p-box", type=float, nargs=6,
-                   metavar=("XLO", "YLO", "ZLO", "XHI", "YHI", "ZHI"), default=None,
-                   help="box of the base points (default: their bounding box grown by 15%% of "
-                   "the largest |P| per side)")
-    p.add_argument("--h-range", type=float, nargs=2, metavar=("LO", "HI"), default=None,
-                   help="range of the heights (default [0, L], or [0, 1.5 max h] without L)")
+    p.add_argument(
+        "--spin",
+        action="store_true",
+        help="R = Rz(psi) Ry(tilt) (the link spins) instead of Rz(psi) Ry(tilt) Rz(-psi)",
+    )
+    p.add_argument(
+        "--params",
+        default="P,h",
+        help="comma-separated design variables among a, P, rA, h (default P,h)",
+    )
+    p.add_argument(
+        "--p-box",
+        type=float,
+        nargs=6,
+        metavar=("XLO", "YLO", "ZLO", "XHI", "YHI", "ZHI"),
+        default=None,
+        help="box of the base points (default: their bounding box grown by 15%% of "
+        "the largest |P| per side)",
+    )
+    p.add_argument(
+        "--h-range",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        default=None,
+        help="range of the heights (default [0, L], or [0, 1.5 max h] without L)",
+    )
     p.add_argument("--out", default=None, help="write the optimised robot here (TOML)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -102,8 +133,9 @@ def run(args) -> int:
             n0 = np.floor(np.asarray(init["wrap_angle"]) / (2 * np.pi)).astype(int)
         else:
             n0 = np.asarray(init["n"])
-        target = design.cone_target(args.tilt, count=args.count, sweep_deg=args.sweep,
-                                    lam0=lam0, n0=n0, spin=args.spin)
+        target = design.cone_target(
+            args.tilt, count=args.count, sweep_deg=args.sweep, lam0=lam0, n0=n0, spin=args.spin
+        )
         name = args.objective or "closure"
         objective = _objective(name, target)
         params = tuple(s.strip() for s in args.params.split(",") if s.strip())
@@ -122,21 +154,34 @@ def run(args) -> int:
         constraints = design.Constraints(P_lo=lo, P_hi=hi, h_lo=h_lo, h_hi=h_hi)
         steps = 150 if args.steps is None else args.steps
         optimizer = optax.adam(0.005 * scale if args.lr is None else args.lr)
-        description = (f"{target.name} from lam0 = {lam0.tolist()}, n0 = {n0.tolist()}; "
-                       f"objective {name}; design variables {', '.join(params)}")
+        description = (
+            f"{target.name} from lam0 = {lam0.tolist()}, n0 = {n0.tolist()}; "
+            f"objective {name}; design variables {', '.join(params)}"
+        )
     if steps < 0:
         raise ValueError(f"--steps: expected >= 0, got {steps}")
 
-    new, hist = design.optimize(robot, objective, steps=steps, optimizer=optimizer,
-                                constraints=constraints, params=params,
-                                progress=not (args.no_progress or args.json))
-    result = design.compare(robot, new, objective, target,
-                            objective_values=(hist.objective[0], hist.objective[-1]))
+    new, hist = design.optimize(
+        robot,
+        objective,
+        steps=steps,
+        optimizer=optimizer,
+        constraints=constraints,
+        params=params,
+        progress=not (args.no_progress or args.json),
+    )
+    result = design.compare(
+        robot, new, objective, target, objective_values=(hist.objective[0], hist.objective[-1])
+    )
     result = {"task": description, "objective_name": name, "steps": steps, **result}
     if name == "travel":
         result["winch_travel"] = {"before": _travel(robot, target), "after": _travel(new, target)}
-    result["robot"] = {"P": np.asarray(new.P).tolist(), "h": np.asarray(new.h).tolist(),
-                       "rA": np.asarray(new.rA).tolist(), "a": float(np.asarray(new.a))}
+    result["robot"] = {
+        "P": np.asarray(new.P).tolist(),
+        "h": np.asarray(new.h).tolist(),
+        "rA": np.asarray(new.rA).tolist(),
+        "a": float(np.asarray(new.a)),
+    }
     if args.out:
         # The initial-state rule travels with the robot: directions and turns at the first pose.
         save_robot(new, args.out, lam=lam0, n=n0, name="design", units=None)
@@ -147,18 +192,21 @@ def run(args) -> int:
         return 0
     meas = result["measure"]
     print(f"Task: {description}")
-    print(f"objective ({name}): before {result['objective'][0]:.6g}, "
-          f"after {result['objective'][1]:.6g} ({steps} steps)")
-    print(f"wrench-closure fraction of the {meas['samples']} target poses: "
-          f"before {meas['before']:.3f}, after {meas['after']:.3f}")
+    print(
+        f"objective ({name}): before {result['objective'][0]:.6g}, "
+        f"after {result['objective'][1]:.6g} ({steps} steps)"
+    )
+    print(
+        f"wrench-closure fraction of the {meas['samples']} target poses: "
+        f"before {meas['before']:.3f}, after {meas['after']:.3f}"
+    )
     if "winch_travel" in result:
         wt = result["winch_travel"]
         print(f"total winch travel: before {wt['before']:.4g}, after {wt['after']:.4g}")
     print("optimised design:")
     P, h = np.asarray(new.P), np.asarray(new.h)
     for i in range(new.m):
-        print(f"  cable {i + 1}: P = ({P[i, 0]:.3f}, {P[i, 1]:.3f}, {P[i, 2]:.3f}), "
-              f"h = {h[i]:.3f}")
+        print(f"  cable {i + 1}: P = ({P[i, 0]:.3f}, {P[i, 1]:.3f}, {P[i, 2]:.3f}), h = {h[i]:.3f}")
     if args.out:
         print(f"wrote {args.out}")
     return 0

@@ -47,12 +47,17 @@ def add_parser(sub) -> None:
     p.add_argument("--a0", help="first axis (azimuth or yaw)")
     p.add_argument("--a1", help="second axis (tilt or pitch)")
     p.add_argument("--a2", help="third axis (spin or roll)")
-    p.add_argument("--mode", choices=("continuation", "enumerate"), default="continuation",
-                   help="wrap state: history from the home pose, or best branch per pose")
+    p.add_argument(
+        "--mode",
+        choices=("continuation", "enumerate"),
+        default="continuation",
+        help="wrap state: history from the home pose, or best branch per pose",
+    )
     p.add_argument("--n-max", type=int, default=0, help="revolutions tried (enumerate)")
     p.add_argument("--chunk-size", type=int, default=32768, help="poses per compiled chunk")
-    p.add_argument("--max-substep-deg", type=float, default=1.0,
-                   help="largest continuation step, deg")
+    p.add_argument(
+        "--max-substep-deg", type=float, default=1.0, help="largest continuation step, deg"
+    )
     p.add_argument("--t-min", type=float, help="tension lower bound (with --t-max)")
     p.add_argument("--t-max", type=float, help="tension upper bound (enables 'feasible')")
     p.add_argument("--out", help="write slice maps to this image (e.g. map.png)")
@@ -77,21 +82,32 @@ def run(args) -> int:
     else:
         robot = load_robot(args.robot)
         spec = load_initial(args.robot)
-        state0 = initial_state(robot, np.eye(3), spec["lam"], spec["n"],
-                               wrap_angle=spec["wrap_angle"])
+        state0 = initial_state(
+            robot, np.eye(3), spec["lam"], spec["n"], wrap_angle=spec["wrap_angle"]
+        )
         name = args.robot
     d = _DEFAULTS[args.grid]
-    axes = [_range(v if v is not None else dflt, f"a{i}")
-            for i, (v, dflt) in enumerate(zip((args.a0, args.a1, args.a2), d, strict=True))]
+    axes = [
+        _range(v if v is not None else dflt, f"a{i}")
+        for i, (v, dflt) in enumerate(zip((args.a0, args.a1, args.a2), d, strict=True))
+    ]
     grid = (tilt_grid if args.grid == "tilt" else euler_grid)(*axes)
     bounds = None
     if (args.t_min is None) != (args.t_max is None):
         raise ValueError("--t-min and --t-max go together")
     if args.t_max is not None:
         bounds = (args.t_min, args.t_max)
-    res = workspace(robot, grid, mode=args.mode, state0=state0, n_max=args.n_max,
-                    chunk_size=args.chunk_size, max_substep_deg=args.max_substep_deg,
-                    tension_bounds=bounds, progress=not (args.no_progress or args.json))
+    res = workspace(
+        robot,
+        grid,
+        mode=args.mode,
+        state0=state0,
+        n_max=args.n_max,
+        chunk_size=args.chunk_size,
+        max_substep_deg=args.max_substep_deg,
+        tension_bounds=bounds,
+        progress=not (args.no_progress or args.json),
+    )
     summary = {"robot": name, **res.summary()}
     if args.out:
         from ._plot_workspace import plot_workspace_slices
@@ -101,9 +117,11 @@ def run(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         f = res.fractions
-        print(f"{res.poses} poses ({args.mode}); SO(3)-volume fractions: conventional "
-              f"{f['conventional']:.4f}, wrapping-allowed {f['wrapping']:.4f}, recovered "
-              f"{f['recovered']:.4f}")
+        print(
+            f"{res.poses} poses ({args.mode}); SO(3)-volume fractions: conventional "
+            f"{f['conventional']:.4f}, wrapping-allowed {f['wrapping']:.4f}, recovered "
+            f"{f['recovered']:.4f}"
+        )
         if args.out:
             print(f"wrote {summary['out']}")
     return 0

@@ -171,9 +171,16 @@ def _rule_state0(robot: Robot, R0: Any, lam0: Any, n0: Any) -> WrapState:
     return WrapState(lam=lam, n=n, w=w, ok=g.outside)
 
 
-def cone_target(tilt_deg: float = 45.0, *, count: int = 121, sweep_deg: float = 360.0,
-                lam0: Any = (-1, 0, 1, 0), n0: Any = None, spin: bool = False,
-                substeps: int = 1) -> Target:
+def cone_target(
+    tilt_deg: float = 45.0,
+    *,
+    count: int = 121,
+    sweep_deg: float = 360.0,
+    lam0: Any = (-1, 0, 1, 0),
+    n0: Any = None,
+    spin: bool = False,
+    substeps: int = 1,
+) -> Target:
     """Poses whose link axis sweeps a cone of half-angle `tilt_deg` about the world Z-axis.
 
     `R(psi) = Rz(psi) Ry(tilt) Rz(-psi)` (a nutation: the link does not spin about its own
@@ -195,8 +202,9 @@ def cone_target(tilt_deg: float = 45.0, *, count: int = 121, sweep_deg: float = 
     R = Rz @ Ry if spin else Rz @ Ry @ np.swapaxes(Rz, -1, -2)
     lam0 = np.asarray(lam0)
     name = f"cone(tilt={tilt_deg:g} deg, sweep={sweep_deg:g} deg{', spin' if spin else ''})"
-    return Target(R=R, lam0=lam0, n0=np.zeros_like(lam0) if n0 is None else n0,
-                  substeps=substeps, name=name)
+    return Target(
+        R=R, lam0=lam0, n0=np.zeros_like(lam0) if n0 is None else n0, substeps=substeps, name=name
+    )
 
 
 def target_rollout(robot: Robot, target: Target) -> RolloutOutput:
@@ -206,12 +214,14 @@ def target_rollout(robot: Robot, target: Target) -> RolloutOutput:
     code); inside `jit` / `grad` it is traced like any function.
     """
     target.state0(robot)  # checks the number of cables
-    return _rollout_arrays_jit(robot, target.R, target.lam0, target.n0, target.substeps,
-                               target.max_step_rad)
+    return _rollout_arrays_jit(
+        robot, target.R, target.lam0, target.n0, target.substeps, target.max_step_rad
+    )
 
 
-def _rollout_arrays(robot: Robot, R: Any, lam0: Any, n0: Any, substeps: int,
-                    max_step_rad: float) -> RolloutOutput:
+def _rollout_arrays(
+    robot: Robot, R: Any, lam0: Any, n0: Any, substeps: int, max_step_rad: float
+) -> RolloutOutput:
     R = jnp.asarray(R, dtype=robot.P.dtype)
     state0 = _rule_state0(robot, R[0], lam0, n0)
     _, out = rollout(robot, R, state0, substeps=substeps, max_step_rad=max_step_rad)
@@ -239,8 +249,9 @@ class RolloutObjective:
         name: a label.
     """
 
-    def __init__(self, target: Target, from_rollout: Callable[[Robot, RolloutOutput], jax.Array],
-                 name: str):
+    def __init__(
+        self, target: Target, from_rollout: Callable[[Robot, RolloutOutput], jax.Array], name: str
+    ):
         self.target = target
         self.from_rollout = from_rollout
         self.name = name
@@ -261,8 +272,9 @@ def _null_tension(W: jax.Array, eps: float) -> jax.Array:
     return ones - W.T @ jnp.linalg.solve(G + reg * jnp.eye(3, dtype=W.dtype), W @ ones)
 
 
-def pose_margin(W: jax.Array, *, temperature: float = 0.02, tension_temperature: float = 0.02,
-                eps: float = 1e-9) -> jax.Array:
+def pose_margin(
+    W: jax.Array, *, temperature: float = 0.02, tension_temperature: float = 0.02, eps: float = 1e-9
+) -> jax.Array:
     """Smooth wrench-closure margin of one pose (see the module docstring).
 
     Args:
@@ -290,8 +302,14 @@ def _margins(out: RolloutOutput, **kw: Any) -> jax.Array:
     return jnp.where(jnp.all(out.valid, axis=-1), q, -1.0)
 
 
-def closure_objective(target: Target, *, reduce: str = "hinge", margin: float = 0.05,
-                      softness: float = 0.01, **margin_kw: Any) -> Objective:
+def closure_objective(
+    target: Target,
+    *,
+    reduce: str = "hinge",
+    margin: float = 0.05,
+    softness: float = 0.01,
+    **margin_kw: Any,
+) -> Objective:
     """Loss that rewards wrench closure along `target` (a function `robot -> scalar`).
 
     With `q_t` the per-sample `pose_margin`:
@@ -426,8 +444,9 @@ def _wc_lp(W: np.ndarray, tension_tol: float) -> bool:
     try:
         from scipy.optimize import linprog
     except ImportError as exc:  # pragma: no cover
-        raise ImportError("the wrench-closure test needs scipy for robots with m != 4 "
-                          "cables") from exc
+        raise ImportError(
+            "the wrench-closure test needs scipy for robots with m != 4 cables"
+        ) from exc
     m = W.shape[1]
     c = np.zeros(m + 1)
     c[-1] = -1.0
@@ -435,8 +454,15 @@ def _wc_lp(W: np.ndarray, tension_tol: float) -> bool:
     A_eq[:3, :m] = W
     A_eq[3, :m] = 1.0
     A_ub = np.hstack([-np.eye(m), np.ones((m, 1))])
-    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(m), A_eq=A_eq, b_eq=[0.0, 0.0, 0.0, 1.0],
-                  bounds=[(None, None)] * m + [(None, 1.0)], method="highs")
+    res = linprog(
+        c,
+        A_ub=A_ub,
+        b_ub=np.zeros(m),
+        A_eq=A_eq,
+        b_eq=[0.0, 0.0, 0.0, 1.0],
+        bounds=[(None, None)] * m + [(None, 1.0)],
+        method="highs",
+    )
     return bool(res.status == 0 and res.x[-1] > tension_tol)
 
 
@@ -450,8 +476,9 @@ def _wc_one(W: np.ndarray, rank_tol: float, tension_tol: float) -> bool:
     return _wc_lp(W, tension_tol)
 
 
-def wrench_closure_mask(robot: Robot, target: Target, *, rank_tol: float = 1e-9,
-                        tension_tol: float = 1e-9) -> np.ndarray:
+def wrench_closure_mask(
+    robot: Robot, target: Target, *, rank_tol: float = 1e-9, tension_tol: float = 1e-9
+) -> np.ndarray:
     """(T,) bool: each sample of `target` is valid and wrench closure (exact, NumPy).
 
     A sample is WC when every cable is valid there, `W` has rank 3 (smallest singular value
@@ -462,8 +489,9 @@ def wrench_closure_mask(robot: Robot, target: Target, *, rank_tol: float = 1e-9,
     out = _target_rollout_jit(robot, target)
     W = np.asarray(structure_matrices(out), dtype=np.float64)
     valid = np.asarray(jnp.all(out.valid, axis=-1))
-    return np.array([bool(v) and _wc_one(w, rank_tol, tension_tol) for w, v in zip(W, valid,
-                                                                                      strict=True)])
+    return np.array(
+        [bool(v) and _wc_one(w, rank_tol, tension_tol) for w, v in zip(W, valid, strict=True)]
+    )
 
 
 def closure_fraction(robot: Robot, target: Target, **kw: Any) -> float:

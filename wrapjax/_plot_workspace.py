@@ -34,16 +34,24 @@ def plot_workspace_slices(result: Any, path: str | Path, *, max_slices: int = 4)
     ax0, ax1, ax2 = g.axes
     n2 = len(ax2)
     ks = np.unique(np.linspace(0, n2 - 1, min(max_slices, n2)).round().astype(int))
-    fig, axs = plt.subplots(1, len(ks), figsize=(4.2 * len(ks) + 1.0, 3.8), squeeze=False,
-                            layout="constrained")
+    fig, axs = plt.subplots(
+        1, len(ks), figsize=(4.2 * len(ks) + 1.0, 3.8), squeeze=False, layout="constrained"
+    )
     im = None
     for ax, k in zip(axs[0], ks, strict=True):
         margin = result.margin[:, :, k].T
         conv = result.conventional[:, :, k].T.astype(float)
         rec = result.recovered[:, :, k].T.astype(float)
         ext = [ax0[0], ax0[-1], ax1[0], ax1[-1]]
-        im = ax.imshow(margin, origin="lower", aspect="auto", extent=ext, vmin=0.0,
-                       vmax=max(1e-12, float(result.margin.max())), cmap="viridis")
+        im = ax.imshow(
+            margin,
+            origin="lower",
+            aspect="auto",
+            extent=ext,
+            vmin=0.0,
+            vmax=max(1e-12, float(result.margin.max())),
+            cmap="viridis",
+        )
         if len(ax0) > 1 and len(ax1) > 1:
             X, Y = np.meshgrid(ax0, ax1)
             if conv.max() > 0 and conv.min() < 1:

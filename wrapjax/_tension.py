@@ -185,8 +185,12 @@ def _margin_m4(W: jax.Array):
     """Closed-form margin for m = 4: the null vector is the cofactor vector of W (3, 4)."""
     c = [W[:, j] for j in range(4)]
     v = jnp.stack(
-        [_det3(c[1], c[2], c[3]), -_det3(c[0], c[2], c[3]), _det3(c[0], c[1], c[3]),
-         -_det3(c[0], c[1], c[2])]
+        [
+            _det3(c[1], c[2], c[3]),
+            -_det3(c[0], c[2], c[3]),
+            _det3(c[0], c[1], c[3]),
+            -_det3(c[0], c[1], c[2]),
+        ]
     )
     return _positive_ratio(v)
 

@@ -117,8 +117,7 @@ def _axis(name: str, values: Any, lo: float, hi: float) -> np.ndarray:
         raise ValueError(f"grid.{name}: angles must be strictly increasing")
     if arr[0] < lo or arr[-1] > hi:
         raise ValueError(
-            f"grid.{name}: angles must lie in [{lo:g}, {hi:g}] deg, got "
-            f"[{arr[0]:g}, {arr[-1]:g}]"
+            f"grid.{name}: angles must lie in [{lo:g}, {hi:g}] deg, got [{arr[0]:g}, {arr[-1]:g}]"
         )
     return arr
 
@@ -132,8 +131,11 @@ def euler_grid(yaw: Any, pitch: Any, roll: Any = 0.0) -> OrientationGrid:
     """
     return OrientationGrid(
         "zyx",
-        (_axis("yaw", yaw, -720, 720), _axis("pitch", pitch, -90, 90),
-         _axis("roll", roll, -720, 720)),
+        (
+            _axis("yaw", yaw, -720, 720),
+            _axis("pitch", pitch, -90, 90),
+            _axis("roll", roll, -720, 720),
+        ),
     )
 
 
@@ -146,8 +148,11 @@ def tilt_grid(azimuth: Any, tilt: Any, spin: Any = 0.0) -> OrientationGrid:
     """
     return OrientationGrid(
         "tilt",
-        (_axis("azimuth", azimuth, -720, 720), _axis("tilt", tilt, 0, 180),
-         _axis("spin", spin, -720, 720)),
+        (
+            _axis("azimuth", azimuth, -720, 720),
+            _axis("tilt", tilt, 0, 180),
+            _axis("spin", spin, -720, 720),
+        ),
     )
 
 
@@ -299,9 +304,9 @@ def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
     ar = jnp.arange(m)
     Wc = cols[ar[None, :], combos]  # (C, m, 3)
     vc = jnp.all(valids[ar[None, :], combos], axis=1)  # (C,)
-    res = jax.vmap(
-        lambda W: wrench_closure(W.T, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol)
-    )(Wc)
+    res = jax.vmap(lambda W: wrench_closure(W.T, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol))(
+        Wc
+    )
     score = jnp.where(vc, res.margin, -1.0)
     best = jnp.argmax(score)
     Wb = Wc[best].T
@@ -372,8 +377,9 @@ def _put(x, mesh):
     return jax.device_put(x, NamedSharding(mesh, PartitionSpec("poses")))
 
 
-def _run_chunks(fn, inputs: tuple, total: int, chunk: int, mesh, progress: bool, desc: str,
-                unit: str = "pose"):
+def _run_chunks(
+    fn, inputs: tuple, total: int, chunk: int, mesh, progress: bool, desc: str, unit: str = "pose"
+):
     """Applies the jitted `fn` to fixed-size chunks of the leading axis; pads the last."""
     from tqdm.auto import tqdm
 
@@ -459,8 +465,11 @@ def workspace(
         bounds = (tuple(lo.tolist()), tuple(hi.tolist()))
     weight = LinkWeight() if weight is None else weight
     external_torque(weight, jnp.eye(3))  # validates the weight's fields
-    wt = (float(np.asarray(weight.mass)), tuple(np.asarray(weight.com, float).tolist()),
-          tuple(np.asarray(weight.gravity, float).tolist()))
+    wt = (
+        float(np.asarray(weight.mass)),
+        tuple(np.asarray(weight.com, float).tolist()),
+        tuple(np.asarray(weight.gravity, float).tolist()),
+    )
     cfg = _Config(float(margin_tol), float(rank_tol), bounds, wt)
     mesh = _mesh(shard)
     ndev = 1 if mesh is None else mesh.size
@@ -478,8 +487,9 @@ def workspace(
         axes = tuple(jnp.asarray(a, dt) for a in grid.axes)
 
         def fn(idx):
-            return _enum_chunk(robot, axes, idx, kind=grid.kind, cfg=cfg,
-                               options=tuple(options), N1=N1, N2=N2)
+            return _enum_chunk(
+                robot, axes, idx, kind=grid.kind, cfg=cfg, options=tuple(options), N1=N1, N2=N2
+            )
 
         chunk = max(ndev, -(-min(chunk_size, grid.size) // ndev) * ndev)
         idx = np.arange(grid.size, dtype=np.int64)
@@ -495,8 +505,9 @@ def workspace(
                 raise ValueError(
                     f"state0.{name}: expected shape ({m},), got {np.shape(getattr(state0, name))}"
                 )
-        res = _continuation(robot, grid, cfg, state0, chunk_size, max_substep_deg,
-                            max_step_rad, mesh, progress)
+        res = _continuation(
+            robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress
+        )
     mw, cw, mc, ccl, free, adm, feas = res
     conventional = ccl.astype(bool)
     wrapping = cw.astype(bool)
@@ -509,13 +520,35 @@ def workspace(
 
     counts = np.ones(grid.shape)
     wv = wts if tot > 0 else counts
-    fractions = {k: frac(v, wv) for k, v in
-                 (("conventional", conventional), ("wrapping", wrapping), ("recovered", recovered))}
-    cf = {k: frac(v, counts) for k, v in
-          (("conventional", conventional), ("wrapping", wrapping), ("recovered", recovered))}
+    fractions = {
+        k: frac(v, wv)
+        for k, v in (
+            ("conventional", conventional),
+            ("wrapping", wrapping),
+            ("recovered", recovered),
+        )
+    }
+    cf = {
+        k: frac(v, counts)
+        for k, v in (
+            ("conventional", conventional),
+            ("wrapping", wrapping),
+            ("recovered", recovered),
+        )
+    }
     return WorkspaceResult(
-        grid, mode, conventional, wrapping, recovered, mw, mc, adm.astype(bool),
-        free.astype(bool), None if bounds is None else feas.astype(bool), fractions, cf,
+        grid,
+        mode,
+        conventional,
+        wrapping,
+        recovered,
+        mw,
+        mc,
+        adm.astype(bool),
+        free.astype(bool),
+        None if bounds is None else feas.astype(bool),
+        fractions,
+        cf,
     )
 
 
@@ -547,8 +580,9 @@ def _pad_paths(paths: np.ndarray, L: int) -> np.ndarray:
     return np.concatenate([paths, np.repeat(paths[:, -1:], L - paths.shape[1], axis=1)], axis=1)
 
 
-def _continuation(robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad,
-                  mesh, progress):
+def _continuation(
+    robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress
+):
     kind = grid.kind
     dt = np.dtype(robot.P.dtype)
     ax0, ax1, ax2 = grid.axes
@@ -570,11 +604,20 @@ def _continuation(robot, grid, cfg, state0, chunk_size, max_substep_deg, max_ste
         total = angles.shape[0]
 
         def fn(*xs):
-            return _line_chunk(robot, *xs, kind=kind, cfg=cfg, substeps=substeps,
-                               max_step_rad=max_step_rad)
+            return _line_chunk(
+                robot, *xs, kind=kind, cfg=cfg, substeps=substeps, max_step_rad=max_step_rad
+            )
 
-        return _run_chunks(fn, (angles, *states), total, chunk, mesh, progress and desc == "C",
-                           "workspace", unit="line")
+        return _run_chunks(
+            fn,
+            (angles, *states),
+            total,
+            chunk,
+            mesh,
+            progress and desc == "C",
+            "workspace",
+            unit="line",
+        )
 
     zeros = np.zeros_like
     # Leg A: the third angle from 0 (the others 0); one line per sign branch.
@@ -590,17 +633,26 @@ def _continuation(robot, grid, cfg, state0, chunk_size, max_substep_deg, max_ste
     stB0 = [np.repeat(x, nb1, axis=0) for x in stA]
     outB = run(angB, stB0, "B")
     lineB = np.arange(N2)[:, None] * nb1 + b1[None, :]  # (N2, N1)
-    stB = [x[lineB, q1[None, :]].swapaxes(0, 1).reshape((N1 * N2,) + x.shape[2:])
-           for x in outB[:4]]  # lines (j, k) -> (N1 * N2, m)
+    stB = [
+        x[lineB, q1[None, :]].swapaxes(0, 1).reshape((N1 * N2,) + x.shape[2:]) for x in outB[:4]
+    ]  # lines (j, k) -> (N1 * N2, m)
     # Leg C (the bulk): the first angle from 0 on each line (j, k, branch).
     nb0 = p0.shape[0]
     a1C = np.repeat(ax1, N2)
     a2C = np.tile(ax2, N1)
     shp = (N1 * N2, nb0, L)
-    angC = np.stack(
-        [np.broadcast_to(p0[None], shp), np.broadcast_to(a1C[:, None, None], shp),
-         np.broadcast_to(a2C[:, None, None], shp)], axis=-1,
-    ).reshape(N1 * N2 * nb0, L, 3).astype(dt)
+    angC = (
+        np.stack(
+            [
+                np.broadcast_to(p0[None], shp),
+                np.broadcast_to(a1C[:, None, None], shp),
+                np.broadcast_to(a2C[:, None, None], shp),
+            ],
+            axis=-1,
+        )
+        .reshape(N1 * N2 * nb0, L, 3)
+        .astype(dt)
+    )
     stC0 = [np.repeat(x, nb0, axis=0) for x in stB]
     outC = run(angC, stC0, "C")
     lineC = np.arange(N1 * N2)[:, None] * nb0 + b0[None, :]  # (N1 * N2, N0)

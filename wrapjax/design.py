@@ -139,8 +139,12 @@ class Constraints:
     def violation(self, robot: Robot) -> float:
         """Largest amount by which `robot` leaves the region (0 inside), NumPy."""
         proj = self.project(robot)
-        return float(max(np.max(np.abs(np.asarray(getattr(robot, f)) -
-                                       np.asarray(getattr(proj, f)))) for f in ("P", "h", "a")))
+        return float(
+            max(
+                np.max(np.abs(np.asarray(getattr(robot, f)) - np.asarray(getattr(proj, f))))
+                for f in ("P", "h", "a")
+            )
+        )
 
 
 class DesignHistory(NamedTuple):
@@ -226,8 +230,9 @@ def optimize(
     @jax.jit
     def update(rob: Robot, opt_state, val, g):
         if extra_args:
-            updates, opt_state = optimizer.update(g, opt_state, rob, value=val, grad=g,
-                                                  value_fn=objective)
+            updates, opt_state = optimizer.update(
+                g, opt_state, rob, value=val, grad=g, value_fn=objective
+            )
         else:
             updates, opt_state = optimizer.update(g, opt_state, rob)
         new = restore(constraints.project(optax.apply_updates(rob, updates)), rob)
@@ -259,13 +264,20 @@ def optimize(
         if bar is not None:
             bar.close()
     values.append(float(evaluate(current)[0]))
-    final = Robot(a=current.a, P=current.P, rA=current.rA, h=current.h, L=current.L,
-                  dtype=robot.P.dtype)
+    final = Robot(
+        a=current.a, P=current.P, rA=current.rA, h=current.h, L=current.L, dtype=robot.P.dtype
+    )
     return final, DesignHistory(np.asarray(values), np.asarray(norms))
 
 
-def compare(before: Robot, after: Robot, objective: Callable[[Robot], jax.Array],
-            target: Target, *, objective_values: Sequence[float] | None = None) -> dict:
+def compare(
+    before: Robot,
+    after: Robot,
+    objective: Callable[[Robot], jax.Array],
+    target: Target,
+    *,
+    objective_values: Sequence[float] | None = None,
+) -> dict:
     """Smooth objective and exact wrench-closure fraction of two designs, as plain data.
 
     Args:
@@ -341,8 +353,9 @@ def paper_task(steps: int = 150, dtype: Any = None) -> DesignTask:
 
     robot = paper_robot(dtype=dtype)
     target = cone_target(45.0, count=121, lam0=PAPER_LAM0)
-    constraints = Constraints(P_lo=(-45.0, -45.0, 0.0), P_hi=(45.0, 45.0, 10.0),
-                              h_lo=5.0, h_hi=35.0)
+    constraints = Constraints(
+        P_lo=(-45.0, -45.0, 0.0), P_hi=(45.0, 45.0, 10.0), h_lo=5.0, h_hi=35.0
+    )
     return DesignTask(
         description=PAPER_TASK_DESCRIPTION,
         robot=robot,

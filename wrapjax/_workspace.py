@@ -378,12 +378,24 @@ def _put(x, mesh):
 
 
 def _run_chunks(
-    fn, inputs: tuple, total: int, chunk: int, mesh, progress: bool, desc: str, unit: str = "pose"
+    fn,
+    inputs: tuple,
+    total: int,
+    chunk: int,
+    mesh,
+    progress: bool,
+    desc: str,
+    unit: str = "pose",
+    keep: slice = slice(None),
 ):
-    """Applies the jitted `fn` to fixed-size chunks of the leading axis; pads the last."""
+    """Applies the jitted `fn` to fixed-size chunks of the leading axis; pads the last.
+
+    Only the outputs selected by `keep` are gathered, into arrays allocated once (so the
+    host memory is that of the kept results, not of every chunk twice).
+    """
     from tqdm.auto import tqdm
 
-    outs = []
+    outs: list[np.ndarray] | None = None
     nchunks = max(1, -(-total // chunk))
     with tqdm(total=total, disable=not progress, desc=desc, unit=unit) as bar:
         for c in range(nchunks):
@@ -391,10 +403,13 @@ def _run_chunks(
             sl = [np.asarray(x[lo:hi]) for x in inputs]
             if hi - lo < chunk:
                 sl = [np.concatenate([x, np.repeat(x[:1], chunk - (hi - lo), axis=0)]) for x in sl]
-            res = fn(*[_put(x, mesh) for x in sl])
-            outs.append([np.asarray(r)[: hi - lo] for r in res])
+            res = fn(*[_put(x, mesh) for x in sl])[keep]
+            if outs is None:
+                outs = [np.empty((total,) + r.shape[1:], dtype=r.dtype) for r in res]
+            for o, r in zip(outs, res, strict=True):
+                o[lo:hi] = np.asarray(r)[: hi - lo]
             bar.update(hi - lo)
-    return [np.concatenate([o[i] for o in outs]) for i in range(len(outs[0]))]
+    return outs
 
 
 def workspace(
@@ -600,7 +615,7 @@ def _continuation(
     chunk = min(max(1, chunk_size // L), nc)
     chunk = -(-chunk // ndev) * ndev
 
-    def run(angles, states, desc):
+    def run(angles, states, desc, keep=slice(None)):
         total = angles.shape[0]
 
         def fn(*xs):
@@ -617,6 +632,7 @@ def _continuation(
             progress and desc == "C",
             "workspace",
             unit="line",
+            keep=keep,
         )
 
     zeros = np.zeros_like
@@ -654,8 +670,11 @@ def _continuation(
         .astype(dt)
     )
     stC0 = [np.repeat(x, nb0, axis=0) for x in stB]
-    outC = run(angC, stC0, "C")
+    del angB, outB, stB0
+    outC = run(angC, stC0, "C", keep=slice(4, None))  # the statics only, not the states
+    del angC, stC0
     lineC = np.arange(N1 * N2)[:, None] * nb0 + b0[None, :]  # (N1 * N2, N0)
-    res = [x[lineC, q0[None, :]] for x in outC[4:]]
+    res = [x[lineC, q0[None, :]] for x in outC]
+    del outC
     # (N1 * N2, N0) -> (N0, N1, N2)
     return [np.moveaxis(r.reshape(N1, N2, N0), 2, 0) for r in res]

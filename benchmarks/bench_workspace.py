@@ -1,7 +1,8 @@
 """Workspace sweep benchmark: poses/s (compile separate) and peak memory per size.
 
-Each size runs in its own subprocess so that `ru_maxrss` (peak resident memory, the only
-honest measure for XLA buffers on CPU) belongs to that size alone.
+Each size runs in its own subprocess so that the peak resident memory (VmHWM, the only
+honest measure for XLA buffers on CPU; `ru_maxrss` would inherit the parent's peak across
+fork/exec) belongs to that size alone.
 """
 
 from __future__ import annotations
@@ -19,6 +20,15 @@ import numpy as np
 import wrapjax as wj
 from wrapjax._workspace import tilt_grid, workspace
 size, chunk = int(sys.argv[1]), int(sys.argv[2])
+def peak_mib():
+    # VmHWM is this process's own peak; ru_maxrss would carry the parent's peak over fork/exec.
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 robot = wj.paper_robot(); s0 = wj.paper_initial_state(robot)
 n2 = 8; n1 = 25; n0 = max(2, size // (n1 * n2))
 g = tilt_grid(np.linspace(-180, 180, n0), np.linspace(0, 60, n1), np.linspace(-90, 90, n2))
@@ -31,7 +41,7 @@ t = time.perf_counter(); res = workspace(robot, g, state0=s0, progress=False, ch
 wall = time.perf_counter() - t
 print(json.dumps({"poses": g.size, "chunk_size": chunk, "compile_s": first - warm,
                   "sweep_s": wall, "poses_per_s": g.size / wall,
-                  "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "peak_rss_mib": peak_mib(),
                   "device": str(jax.devices()[0].platform), **res.fractions}))
 """
 

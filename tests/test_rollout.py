@@ -239,3 +239,31 @@ def test_float32_agrees_with_float64():
     np.testing.assert_array_equal(out32.n, out64.n)
     np.testing.assert_allclose(out32.length, out64.length, rtol=2e-6)
     np.testing.assert_allclose(out32.jacobian, out64.jacobian, rtol=1e-4, atol=1e-4)
+
+
+def test_wrap_change_bound_holds_on_dense_paths():
+    """The certificate's bound exceeds the true variation of lam phi - beta along each step."""
+    from wrapjax._rollout import _geometry_all, wrap_change_bound
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(30):
+        m = 5
+        dirs = rng.normal(size=(m, 3))
+        P = dirs / np.linalg.norm(dirs, axis=1, keepdims=True) * rng.uniform(3, 40, size=(m, 1))
+        robot = wj.Robot(a=1.0, P=P, rA=rng.uniform(0, TWO_PI, m), h=rng.uniform(0, 30, m))
+        R0 = rodrigues(rng.normal(size=3), rng.uniform(0, math.pi))
+        R1 = rodrigues(rng.normal(size=3), rng.uniform(0.01, 1.5)) @ R0
+        R = jnp.asarray(np.stack([R0, R1]))
+        bound, has = wrap_change_bound(robot, R, _geometry_all(robot, R))
+        dense = wj.interpolate_rotations(R, 4000)
+        g = _geometry_all(robot, dense)
+        outside = np.asarray(g.outside).all(axis=0)
+        dphi = np.angle(np.exp(1j * np.diff(np.asarray(g.phi), axis=0)))
+        variation = np.abs(dphi).sum(0) + np.abs(np.diff(np.asarray(g.beta), axis=0)).sum(0)
+        ok = np.asarray(has[1]) & outside
+        assert np.all(variation[ok] <= np.asarray(bound[1])[ok] * (1 + 1e-9) + 1e-12)
+        checked += int(ok.sum())
+        # Where the base point enters the cylinder during the step, no bound may be claimed.
+        assert not np.any(np.asarray(has[1]) & ~outside)
+    assert checked > 50

@@ -66,21 +66,63 @@ def _geometry_all(robot: Robot, R: jax.Array) -> CableGeometry:
     return cable_geometry(cable_points(robot.P, robot.rA, robot.h, R), robot.a)
 
 
-def _transition_scan(state0: WrapState, phi, beta, outside, max_step_rad: float):
+def _certified_steps(robot: Robot, R: jax.Array, geom: CableGeometry) -> jax.Array:
+    """(T, m) True where the nearest-branch choice of sample t is provably right."""
+    bound, has_bound = wrap_change_bound(robot, R, geom)
+    return has_bound & (bound < math.pi)
+
+
+def wrap_change_bound(robot: Robot, R: jax.Array, geom: CableGeometry):
+    """Upper bound (T, m) on |change of a wrap angle| from sample t-1 to t, and where it exists.
+
+    Between R[t-1] and R[t] the link turns by theta about a link-frame axis k (the shortest
+    rotation). With p = (x, y, z) the base point in {O_i} and omega = theta k,
+    d phi = omega_z - z (omega_x x + omega_y y) / rho^2 and d rho = z (omega_y x - omega_x y)
+    / rho, so over the step |d rho| <= theta |k_perp| Z and
+    |d phi| <= theta |k_z| + theta |k_perp| Z / rho_lo, |d beta| <= a theta |k_perp| Z /
+    (rho_lo t_lo), with Z = |P| + |h| >= |z|, rho_lo = min(rho[t-1], rho[t]) - theta |k_perp| Z
+    and t_lo = sqrt(rho_lo^2 - a^2). The wrap angle lam phi - beta + 2 pi k changes by less
+    than the sum, and the branch nearest the previous angle is the true one when that bound
+    is below pi. Where rho_lo <= a there is no bound and the step is not certified. Sample 0
+    (evaluated from the given state) is always certified.
+    """
+    tr = jnp.einsum("tij,tij->t", R[:-1], R[1:])  # trace(R[t-1]^T R[t])
+    c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    theta = jnp.arccos(c)
+    rzz = jnp.einsum("ti,ti->t", R[:-1, :, 2], R[1:, :, 2])  # (R[t-1]^T R[t])[2, 2]
+    # (R^T R')_zz = cos(theta) + (1 - cos(theta)) k_z^2; tiny steps: take |k_z| = |k_perp| = 1.
+    resolved = (1.0 - c) > 1e-9
+    kz2 = jnp.clip((rzz - c) / jnp.where(resolved, 1.0 - c, 1.0), 0.0, 1.0)
+    kz = jnp.where(resolved, jnp.sqrt(kz2), 1.0)
+    kperp = jnp.where(resolved, jnp.sqrt(1.0 - kz2), 1.0)
+    zero = jnp.zeros((1,), R.dtype)
+    turn = jnp.concatenate([zero, theta * kz])[:, None]  # rotation about the link axis
+    tilt = jnp.concatenate([zero, theta * kperp])[:, None]  # rotation across it
+    Z = (jnp.linalg.norm(robot.P, axis=-1) + jnp.abs(robot.h))[None, :]
+    a = robot.a
+    rho = jnp.where(geom.outside, geom.rho, a)
+    rho_lo = jnp.minimum(jnp.concatenate([rho[:1], rho[:-1]]), rho) - tilt * Z
+    has_bound = rho_lo > a
+    r = jnp.where(has_bound, rho_lo, 2.0 * a)
+    bound = turn + tilt * Z * (1.0 / r + a / (r * jnp.sqrt(r * r - a * a)))
+    return bound, has_bound
+
+
+def _transition_scan(state0: WrapState, phi, beta, outside, certified, max_step_rad: float):
     """Runs the discrete recurrence over samples; returns (final state, per-sample states)."""
 
     def body(s: WrapState, xs):
-        phi_t, beta_t, out_t = xs
+        phi_t, beta_t, out_t, cert_t = xs
         tr = wrap_transition(s.lam, s.w, phi_t, beta_t, max_step_rad)
         # Where the base point is inside the cylinder the state is held and marked lost.
         lam = jnp.where(out_t, tr.lam, s.lam)
         w = jnp.where(out_t, tr.w, s.w)
         n = jnp.where(out_t, tr.n, s.n)
-        ok = s.ok & out_t & ~tr.ambiguous
+        ok = s.ok & out_t & cert_t & ~tr.ambiguous
         new = WrapState(lam, n, w.astype(s.w.dtype), ok)
         return new, new
 
-    return jax.lax.scan(body, state0, (phi, beta, outside))
+    return jax.lax.scan(body, state0, (phi, beta, outside, certified))
 
 
 def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
@@ -135,7 +177,10 @@ def rollout(
     recurrence also visits `substeps - 1` rotations between each pair of samples along the
     shortest rotation (outputs are still given at the samples). Any step whose wrap angle
     changes by more than `max_step_rad` is flagged: `valid` becomes False for that cable from
-    there on (never silent aliasing). Works under `jit` and `vmap`.
+    there on (never silent aliasing), and so is any step for which the branch choice cannot be
+    certified: from the step's rotation (angle and axis) and the geometry at both ends a bound
+    on the change of the wrap angle is computed (see `_certified_steps`); above pi the nearest
+    branch might be the wrong one. Works under `jit` and `vmap`.
 
     Args:
         robot: the robot.
@@ -151,13 +196,21 @@ def rollout(
     _check_inputs(robot, R, state0, substeps)
     R = jnp.asarray(R, dtype=robot.P.dtype)
     geom = _geometry_all(robot, R)
+    robot_ng = jax.lax.stop_gradient(robot)
     if substeps == 1:
+        R_fine = jax.lax.stop_gradient(R)
         g_fine = jax.lax.stop_gradient(geom)
     else:
         R_fine = interpolate_rotations(jax.lax.stop_gradient(R), substeps)
-        g_fine = jax.lax.stop_gradient(_geometry_all(robot, R_fine))
+        g_fine = _geometry_all(robot_ng, R_fine)
+    certified = _certified_steps(robot_ng, R_fine, g_fine)
     state_T, states = _transition_scan(
-        jax.lax.stop_gradient(state0), g_fine.phi, g_fine.beta, g_fine.outside, max_step_rad
+        jax.lax.stop_gradient(state0),
+        g_fine.phi,
+        g_fine.beta,
+        g_fine.outside,
+        certified,
+        max_step_rad,
     )
     if substeps > 1:
         states = jax.tree_util.tree_map(lambda x: x[::substeps], states)

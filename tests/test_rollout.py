@@ -253,7 +253,10 @@ def test_wrap_change_bound_holds_on_dense_paths():
         P = dirs / np.linalg.norm(dirs, axis=1, keepdims=True) * rng.uniform(3, 40, size=(m, 1))
         robot = wj.Robot(a=1.0, P=P, rA=rng.uniform(0, TWO_PI, m), h=rng.uniform(0, 30, m))
         R0 = rodrigues(rng.normal(size=3), rng.uniform(0, math.pi))
-        R1 = rodrigues(rng.normal(size=3), rng.uniform(0.01, 1.5)) @ R0
+        if _ % 3 == 0:  # a turn about the link axis: phi changes by exactly theta (tight)
+            R1 = R0 @ rodrigues([0, 0, 1], rng.uniform(0.01, 1.5))
+        else:
+            R1 = rodrigues(rng.normal(size=3), rng.uniform(0.01, 1.5)) @ R0
         R = jnp.asarray(np.stack([R0, R1]))
         bound, has = wrap_change_bound(robot, R, _geometry_all(robot, R))
         dense = wj.interpolate_rotations(R, 4000)

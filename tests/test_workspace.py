@@ -145,3 +145,40 @@ def test_sharded_equals_unsharded():
     )
     assert p.returncode == 0, p.stderr[-3000:]
     assert "OK" in p.stdout
+
+
+def test_continuation_state_along_the_spin_axis_derived_by_hand(paper):
+    """azimuth = tilt = 0 is R = Rz(spin): trajectory 1 both ways from Table 4.
+
+    In {O_i} the base points turn by -spin; beta = acos(1/39) = 88.53 deg,
+    phi_i(0) = (0, 30, 0, 30) deg. At spin = +90: cable 1 (lam -1) has w = 2 pi - beta + 90 deg
+    > 2 pi, so n = 1; cable 3 (lam +1) w = 2 pi - beta - 90 deg, n = 0; cables 2, 4 free
+    (phi = -60 deg, inside +/- beta). At spin = -90: cable 1 w = 2 pi - beta - 90 deg, n = 0;
+    cable 3 w = 2 pi - beta + 90 deg, n = 1; cables 2, 4 at phi = 120 deg > beta wrap with
+    lam = +1 (w = 31.5 deg, n = 0).
+    """
+    robot, s0 = paper
+    res = workspace(robot, tilt_grid([0.0], [0.0], [-90.0, 0.0, 90.0]), state0=s0, progress=False)
+    assert res.lam.shape == (1, 1, 3, 4) and res.n.shape == (1, 1, 3, 4)
+    assert res.lam[0, 0].tolist() == [[-1, 1, 1, 1], [-1, 0, 1, 0], [-1, 0, 1, 0]]
+    assert res.n[0, 0].tolist() == [[0, 0, 1, 0], [0, 0, 0, 0], [1, 0, 0, 0]]
+
+
+def test_enumerate_reports_the_branch_it_scored(paper, enum):
+    """Re-evaluating the reported best (lam, n) at a pose gives the reported margin."""
+    robot, _ = paper
+    g = tilt_grid(**GRID)
+    checked = 0
+    for idx in [(0, 0, 0), (4, 1, 1), (6, 2, 0), (8, 2, 1)]:
+        if not enum.admissible[idx]:
+            continue
+        az, tilt, spin = (np.deg2rad(g.axes[k][idx[k]]) for k in range(3))
+        Rp = np.asarray(wj.rot_z(az) @ wj.rot_y(tilt) @ wj.rot_z(spin))
+        lam = enum.lam[idx].astype(int)
+        n = enum.n[idx].astype(int)
+        s = wj.initial_state(robot, Rp, lam, n)
+        out = wj.pose_kinematics(robot, Rp, s.lam, s.w)
+        margin = float(wj.wrench_closure(wj.structure_matrix(out)).margin)
+        assert margin == pytest.approx(float(enum.margin[idx]), abs=1e-9)
+        checked += 1
+    assert checked >= 2

@@ -224,6 +224,9 @@ class WorkspaceResult(NamedTuple):
             points weighted by the Haar density: cos(pitch) or sin(tilt); plain counts when
             all weights vanish).
         count_fractions: the same as fractions of grid points.
+        lam: int8 (N0, N1, N2, m) wrap direction of each cable at each pose: the carried
+            state (continuation) or the best branch (enumerate).
+        n: int16 (N0, N1, N2, m) revolution count, likewise.
     """
 
     grid: OrientationGrid
@@ -238,6 +241,8 @@ class WorkspaceResult(NamedTuple):
     feasible: np.ndarray | None
     fractions: dict
     count_fractions: dict
+    lam: np.ndarray
+    n: np.ndarray
 
     @property
     def poses(self) -> int:
@@ -321,7 +326,11 @@ def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
     else:
         w_ext = external_torque(LinkWeight(*cfg.weight), R)
         feas = wrench_feasible(Wb, w_ext, cfg.bounds[0], cfg.bounds[1]).feasible & adm
-    return mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas
+    opt = jnp.asarray(np.array(options, dtype=np.int32))  # (K, 2): (lam, n) of each option
+    lam_best = opt[combos[best], 0].astype(jnp.int8)
+    n_best = opt[combos[best], 1].astype(jnp.int16)
+    stats = (mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas)
+    return (*stats, lam_best, n_best)
 
 
 @functools.partial(jax.jit, static_argnames=("kind", "cfg", "options", "N1", "N2"))
@@ -509,7 +518,7 @@ def workspace(
         chunk = max(ndev, -(-min(chunk_size, grid.size) // ndev) * ndev)
         idx = np.arange(grid.size, dtype=np.int64)
         res = _run_chunks(fn, (idx,), grid.size, chunk, mesh, progress, "workspace")
-        res = [r.reshape(grid.shape) for r in res]
+        res = [r.reshape(grid.shape + r.shape[1:]) for r in res]
     else:
         if state0 is None:
             state0 = home_state(robot)
@@ -523,7 +532,7 @@ def workspace(
         res = _continuation(
             robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress
         )
-    mw, cw, mc, ccl, free, adm, feas = res
+    mw, cw, mc, ccl, free, adm, feas, lam_map, n_map = res
     conventional = ccl.astype(bool)
     wrapping = cw.astype(bool)
     recovered = wrapping & ~conventional
@@ -564,6 +573,8 @@ def workspace(
         None if bounds is None else feas.astype(bool),
         fractions,
         cf,
+        lam_map,
+        n_map,
     )
 
 
@@ -619,9 +630,13 @@ def _continuation(
         total = angles.shape[0]
 
         def fn(*xs):
-            return _line_chunk(
+            out = _line_chunk(
                 robot, *xs, kind=kind, cfg=cfg, substeps=substeps, max_step_rad=max_step_rad
             )
+            if desc != "C":
+                return out
+            # The bulk leg keeps the wrap state compactly: lam in int8, n in int16.
+            return (*out[4:], out[0].astype(np.int8), out[1].astype(np.int16))
 
         return _run_chunks(
             fn,
@@ -671,10 +686,10 @@ def _continuation(
     )
     stC0 = [np.repeat(x, nb0, axis=0) for x in stB]
     del angB, outB, stB0
-    outC = run(angC, stC0, "C", keep=slice(4, None))  # the statics only, not the states
+    outC = run(angC, stC0, "C")  # the statics and the compact (lam, n), not w or valid
     del angC, stC0
     lineC = np.arange(N1 * N2)[:, None] * nb0 + b0[None, :]  # (N1 * N2, N0)
     res = [x[lineC, q0[None, :]] for x in outC]
     del outC
-    # (N1 * N2, N0) -> (N0, N1, N2)
-    return [np.moveaxis(r.reshape(N1, N2, N0), 2, 0) for r in res]
+    # (N1 * N2, N0, ...) -> (N0, N1, N2, ...)
+    return [np.moveaxis(r.reshape((N1, N2, N0) + r.shape[2:]), 2, 0) for r in res]

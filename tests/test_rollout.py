@@ -243,7 +243,8 @@ def test_float32_agrees_with_float64():
 
 def test_wrap_change_bound_holds_on_dense_paths():
     """The certificate's bound exceeds the true variation of lam phi - beta along each step."""
-    from wrapjax._rollout import _geometry_all, wrap_change_bound
+    from wrapjax._rollout import wrap_change_bound
+    from wrapjax._state import cable_geometries
 
     rng = np.random.default_rng(11)
     checked = 0
@@ -258,9 +259,9 @@ def test_wrap_change_bound_holds_on_dense_paths():
         else:
             R1 = rodrigues(rng.normal(size=3), rng.uniform(0.01, 1.5)) @ R0
         R = jnp.asarray(np.stack([R0, R1]))
-        bound, has = wrap_change_bound(robot, R, _geometry_all(robot, R))
+        bound, has = wrap_change_bound(robot, R, cable_geometries(robot, R))
         dense = wj.interpolate_rotations(R, 4000)
-        g = _geometry_all(robot, dense)
+        g = cable_geometries(robot, dense)
         outside = np.asarray(g.outside).all(axis=0)
         dphi = np.angle(np.exp(1j * np.diff(np.asarray(g.phi), axis=0)))
         variation = np.abs(dphi).sum(0) + np.abs(np.diff(np.asarray(g.beta), axis=0)).sum(0)

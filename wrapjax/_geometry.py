@@ -1,8 +1,8 @@
 """Geometry of one cable at one pose, in the cable frame {O_i} (model.md sections 1-3).
 
 {O_i} is the link frame rotated about its z-axis by `rA` and raised by `h`, so that the
-attachment point is `A_i = (a, 0, 0)`. Every function here is written for one cable at one
-pose and broadcasts; batch with `vmap`.
+attachment point is `A_i = (a, 0, 0)`. The functions are elementwise over cables and poses,
+written in components so that XLA fuses a whole batch into a few loops.
 """
 
 from __future__ import annotations
@@ -14,10 +14,8 @@ import jax.numpy as jnp
 
 __all__ = [
     "CableGeometry",
-    "cable_point",
     "cable_points",
     "cable_geometry",
-    "to_world",
     "to_world_components",
 ]
 
@@ -44,17 +42,10 @@ class CableGeometry(NamedTuple):
     outside: jax.Array
 
 
-def cable_point(P_world: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array) -> jax.Array:
-    """Coordinates (3,) of the base point `P_world` (3,) in {O_i} for link rotation `R` (3, 3)."""
-    p_link = R.T @ P_world
-    c, s = jnp.cos(rA), jnp.sin(rA)
-    return jnp.stack([c * p_link[0] + s * p_link[1], -s * p_link[0] + c * p_link[1], p_link[2] - h])
-
-
 def cable_points(
     P_world: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """`cable_point` of every cable at every pose, as components.
+    """Every cable's base point in its frame {O_i}, p_i = Rz(rA)^T (R^T P - h e_z), in components.
 
     Args:
         P_world: (m, 3) base points; rA, h: (m,).
@@ -102,17 +93,10 @@ def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
     return CableGeometry(x, y, z, rho, t, phi, beta, outside)
 
 
-def to_world(v_i: jax.Array, rA: jax.Array, h: jax.Array, R: jax.Array, point: bool) -> jax.Array:
-    """Maps a point (`point=True`) or a direction (3,) from {O_i} to the world frame."""
-    c, s = jnp.cos(rA), jnp.sin(rA)
-    v_link = jnp.stack(
-        [c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + (h if point else 0.0)]
-    )
-    return R @ v_link
-
-
 def to_world_components(v_i, rA: jax.Array, h: jax.Array, R: jax.Array, point: bool):
-    """`to_world` in components: `v_i` a triple of (..., m) arrays, R (..., 3, 3), rA, h (m,).
+    """Maps points (`point=True`) or directions from {O_i} to the world frame, in components.
+
+    `v_i` is a triple of (..., m) arrays, R (..., 3, 3), rA and h (m,).
 
     Returns the triple of world-frame components, each (..., m).
     """

@@ -20,10 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import CableGeometry, cable_geometry, cable_points, to_world_components
+from ._geometry import CableGeometry, to_world_components
+from ._jacobian import jacobian_closed_form
 from ._robot import Robot
 from ._rotations import interpolate_rotations, validate_rotations
-from ._state import WrapState
+from ._state import WrapState, cable_geometries
 from ._wrap_step import cable_kinematics_components, wrap_transition
 
 __all__ = ["RolloutOutput", "rollout", "step", "pose_kinematics"]
@@ -59,11 +60,6 @@ class RolloutOutput(NamedTuple):
     pitch: jax.Array
     jacobian: jax.Array
     valid: jax.Array
-
-
-def _geometry_all(robot: Robot, R: jax.Array) -> CableGeometry:
-    """Cable geometry for R (..., 3, 3): a CableGeometry of (..., m) arrays."""
-    return cable_geometry(cable_points(robot.P, robot.rA, robot.h, R), robot.a)
 
 
 def _certified_steps(robot: Robot, R: jax.Array, geom: CableGeometry) -> jax.Array:
@@ -134,13 +130,9 @@ def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
     length, w, B_i, u_i, b = cable_kinematics_components(geom, robot.a, lam, w_state)
     B = to_world_components(B_i, robot.rA, robot.h, R, point=True)
     u = to_world_components(u_i, robot.rA, robot.h, R, point=False)
-    # jacobian_closed_form, -(B x u), per component.
-    jac = (
-        -(B[1] * u[2] - B[2] * u[1]),
-        -(B[2] * u[0] - B[0] * u[2]),
-        -(B[0] * u[1] - B[1] * u[0]),
-    )
-    return length, w, jnp.stack(B, axis=-1), jnp.stack(u, axis=-1), b, jnp.stack(jac, axis=-1)
+    B = jnp.stack(B, axis=-1)
+    u = jnp.stack(u, axis=-1)
+    return length, w, B, u, b, jacobian_closed_form(B, u)
 
 
 def _check_inputs(robot: Robot, R: Any, state0: WrapState, substeps: int) -> None:
@@ -195,14 +187,14 @@ def rollout(
     """
     _check_inputs(robot, R, state0, substeps)
     R = jnp.asarray(R, dtype=robot.P.dtype)
-    geom = _geometry_all(robot, R)
+    geom = cable_geometries(robot, R)
     robot_ng = jax.lax.stop_gradient(robot)
     if substeps == 1:
         R_fine = jax.lax.stop_gradient(R)
         g_fine = jax.lax.stop_gradient(geom)
     else:
         R_fine = interpolate_rotations(jax.lax.stop_gradient(R), substeps)
-        g_fine = _geometry_all(robot_ng, R_fine)
+        g_fine = cable_geometries(robot_ng, R_fine)
     certified = _certified_steps(robot_ng, R_fine, g_fine)
     state_T, states = _transition_scan(
         jax.lax.stop_gradient(state0),
@@ -252,7 +244,7 @@ def pose_kinematics(
     Useful for sweeps that fix each cable's branch; `valid` only checks the geometry.
     """
     R = jnp.asarray(R, dtype=robot.P.dtype)[None]
-    geom = _geometry_all(robot, R)
+    geom = cable_geometries(robot, R)
     lam = jnp.asarray(lam, jnp.int32)[None]
     w_state = jnp.asarray(w_state, robot.P.dtype)[None]
     length, w, B, u, b, jac = _kinematics_all(robot, R, geom, lam, w_state)

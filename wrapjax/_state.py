@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import cable_geometry, cable_point
+from ._geometry import CableGeometry, cable_geometry, cable_points
 from ._robot import Robot
 from ._rotations import validate_rotations
 from ._wrap_step import TWO_PI
@@ -35,10 +35,9 @@ class WrapState(NamedTuple):
     ok: jax.Array
 
 
-def cable_geometries(robot: Robot, R: jax.Array):
-    """Geometry of every cable at one pose `R` (3, 3): a `CableGeometry` of (m,) arrays."""
-    p = jax.vmap(cable_point, in_axes=(0, 0, 0, None))(robot.P, robot.rA, robot.h, R)
-    return jax.vmap(cable_geometry, in_axes=(0, None))(p, robot.a)
+def cable_geometries(robot: Robot, R: jax.Array) -> CableGeometry:
+    """Geometry of every cable for rotations R (..., 3, 3): a `CableGeometry` of (..., m)."""
+    return cable_geometry(cable_points(robot.P, robot.rA, robot.h, R), robot.a)
 
 
 def initial_state(

@@ -5,7 +5,7 @@ The step is split in two pure, elementwise pieces:
 * `wrap_transition` updates the discrete wrap state (`lam`, `n`, wrap angle `w`) from the
   previous state and the new geometry (paper sections 4-5). It is the only sequential part of
   a rollout and carries no gradient.
-* `cable_kinematics` computes the differentiable kinematics (length, leave point, pitch,
+* `cable_kinematics_components` computes the differentiable kinematics (length, leave point, pitch,
   direction) from the geometry and the chosen state.
 
 With `raw = lam * phi - beta` (phi in (-pi, pi]), every wrapped solution is
@@ -29,8 +29,6 @@ __all__ = [
     "TWO_PI",
     "Transition",
     "wrap_transition",
-    "CableKinematics",
-    "cable_kinematics",
     "cable_kinematics_components",
 ]
 
@@ -102,33 +100,9 @@ def wrap_transition(
     return Transition(lam, n, w, jump_ambiguous | entry_ambiguous)
 
 
-class CableKinematics(NamedTuple):
-    """Differentiable kinematics of one cable in its frame {O_i}.
-
-    Attributes:
-        length: total cable length from P_i to A_i (straight + helix).
-        w: wrap angle >= 0, rad (0 when free), differentiable.
-        B_i: (3,) leave point in {O_i} (= A_i when free).
-        u_i: (3,) unit direction of the straight segment at B_i, towards P_i, in {O_i}.
-        b: helix pitch (rise per rad of wrap); 0 when free.
-    """
-
-    length: jax.Array
-    w: jax.Array
-    B_i: jax.Array
-    u_i: jax.Array
-    b: jax.Array
-
-
-def _safe_norm(v: jax.Array) -> jax.Array:
-    """|v| with a finite gradient at v = 0 (double-where guard)."""
-    sq = jnp.sum(v * v, axis=-1)
-    nz = sq > 0
-    return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
-
-
 def _safe_norm_components(*v: jax.Array) -> jax.Array:
-    """`_safe_norm` of the vector whose components are `v`, elementwise."""
+    """|v| of the vector whose components are `v`, elementwise, with a finite gradient at
+    v = 0 (double-where guard)."""
     sq = v[0] * v[0]
     for c in v[1:]:
         sq = sq + c * c
@@ -136,34 +110,25 @@ def _safe_norm_components(*v: jax.Array) -> jax.Array:
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
 
 
-def cable_kinematics(
-    g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array
-) -> CableKinematics:
-    """Length, leave point, pitch and direction of one cable given its wrap state.
+def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array):
+    """Length, leave point, pitch and direction of cables given their wrap state.
 
-    The integer branch `k` is recovered from the (gradient-free) state angle `w_state`, so
-    the returned `w = lam * phi - beta + 2 pi k` carries the gradient of the smooth branch.
+    Elementwise over arrays of any one shape (one cable at one pose, or a batch), written per
+    component (no stacked 3-vectors) so that a batch fuses into one elementwise loop. The
+    integer branch `k` is recovered from the (gradient-free) state angle `w_state`, so the
+    returned `w = lam * phi - beta + 2 pi k` carries the gradient of the smooth branch.
 
     Args:
-        g: geometry of the cable at this pose.
+        g: geometry of the cables.
         a: cylinder radius.
-        lam: wrap direction in {-1, 0, +1}.
-        w_state: wrap angle chosen by `wrap_transition`, rad.
+        lam: wrap directions in {-1, 0, +1}.
+        w_state: wrap angles chosen by `wrap_transition`, rad.
 
     Returns:
-        The cable's `CableKinematics`.
-    """
-    length, w, B_i, u_i, b = cable_kinematics_components(g, a, lam, w_state)
-    return CableKinematics(length, w, jnp.stack(B_i), jnp.stack(u_i), b)
-
-
-def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array):
-    """`cable_kinematics`, elementwise over arrays of any one shape, in components.
-
-    Returns:
-        `(length, w, (Bx, By, Bz), (ux, uy, uz), b)`, every entry of the geometry's shape:
-        the formulas of `cable_kinematics` written per component (no stacked 3-vectors), so
-        that a batch of cables and poses fuses into one elementwise loop.
+        `(length, w, (Bx, By, Bz), (ux, uy, uz), b)` in {O_i}, every entry of the
+        geometry's shape: total length, differentiable wrap angle, leave point (= A_i when
+        free), unit direction of the straight segment at B_i towards P_i, helix pitch
+        (0 when free).
     """
     dtype = g.phi.dtype
     wrapped = lam != 0

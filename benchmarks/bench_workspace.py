@@ -18,7 +18,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import wrapjax as wj
-from wrapjax._workspace import tilt_grid, workspace
+from wrapjax._src.workspace.sweep import tilt_grid, workspace
 size, chunk = int(sys.argv[1]), int(sys.argv[2])
 def peak_mib():
     # VmHWM is this process's own peak; ru_maxrss would carry the parent's peak over fork/exec.

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import wrapjax as wj
-from wrapjax._cli import main
+from wrapjax.cli import main
 
 
 def test_paper_json_reproduces_final_configuration(capsys, tmp_path):

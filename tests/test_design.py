@@ -14,8 +14,8 @@ import pytest
 
 import wrapjax as wj
 from wrapjax import design
-from wrapjax._cli import main
-from wrapjax._objectives import _target_rollout_jit, _wc_lp, _wc_null
+from wrapjax._src.design.objectives import _target_rollout_jit, _wc_lp, _wc_null
+from wrapjax.cli import main
 
 FIELDS = ("a", "P", "rA", "h")
 

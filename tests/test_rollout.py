@@ -243,8 +243,8 @@ def test_float32_agrees_with_float64():
 
 def test_wrap_change_bound_holds_on_dense_paths():
     """The certificate's bound exceeds the true variation of lam phi - beta along each step."""
-    from wrapjax._rollout import wrap_change_bound
-    from wrapjax._state import cable_geometries
+    from wrapjax._src.rollout import wrap_change_bound
+    from wrapjax._src.state import cable_geometries
 
     rng = np.random.default_rng(11)
     checked = 0

@@ -7,8 +7,13 @@ import pytest
 from scipy.optimize import linprog, minimize
 
 import wrapjax as wj
-from wrapjax._statics import LinkWeight, external_torque, straight_interference, structure_matrix
-from wrapjax._tension import tension_distribution, wrench_closure, wrench_feasible
+from wrapjax._src.statics.structure import (
+    LinkWeight,
+    external_torque,
+    straight_interference,
+    structure_matrix,
+)
+from wrapjax._src.statics.tension import tension_distribution, wrench_closure, wrench_feasible
 
 _closure = jax.jit(wrench_closure)
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import wrapjax as wj
-from wrapjax._cli import main
-from wrapjax._workspace import euler_grid, tilt_grid, workspace
+from wrapjax._src.workspace.sweep import euler_grid, tilt_grid, workspace
+from wrapjax.cli import main
 
 GRID = dict(azimuth=np.linspace(-180, 180, 9), tilt=np.linspace(0, 60, 3), spin=[-60.0, 0.0])
 
@@ -123,7 +123,7 @@ import jax, numpy as np
 jax.config.update("jax_enable_x64", True)
 assert len(jax.devices()) == 2, jax.devices()
 import wrapjax as wj
-from wrapjax._workspace import tilt_grid, workspace
+from wrapjax._src.workspace.sweep import tilt_grid, workspace
 r = wj.paper_robot(); s0 = wj.paper_initial_state(r)
 g = tilt_grid(np.linspace(-180, 180, 9), np.linspace(0, 60, 3), [-60.0, 0.0])
 for mode in ("continuation",):

@@ -14,21 +14,58 @@ Public API (everything else lives in private modules):
   conventional, wrapping-allowed and recovered workspace.
 * `plot_lengths`, `plot_configuration`, `plot_workspace`: pictures (matplotlib).
 * `design` (submodule): gradient-based design of anchor points with optax.
+
+Layout (dependencies point one way, top to bottom):
+
+* `wrapjax/_src/numerics.py`: epsilons and guarded elementary functions;
+* `wrapjax/_src/rotations.py`: rotation helpers;
+* `wrapjax/_src/kernels/`: wrap kernels, one module per surface (`link_geometry.py` and
+  `link_wrap.py`: a cable wrapping the robot's own cylindrical link);
+* `wrapjax/_src/robot.py`, `state.py`, `rollout.py`, `jacobian.py`, `paper.py`: the link robot,
+  its wrap state, the rollout along trajectories and the length Jacobians;
+* `wrapjax/_src/statics/`: structure matrix, wrench closure, tensions;
+* `wrapjax/_src/workspace/`: orientation grids and workspace sweeps;
+* `wrapjax/_src/design/`: objectives and the optax optimiser (public as `wrapjax.design`);
+* `wrapjax/_src/io/`: robot files (TOML), trajectories, reports;
+* `wrapjax/_src/viz/`: pictures (matplotlib);
+* `wrapjax/cli/`: the command line, one module per sub-command.
 """
 
-from . import design
-from ._jacobian import jacobian_autodiff, jacobian_closed_form
-from ._paper import paper_initial_state, paper_robot, paper_trajectory
-from ._plot import plot_configuration, plot_lengths
-from ._plot_workspace import plot_workspace_slices as plot_workspace
-from ._robot import Robot
-from ._robot_io import load_initial, load_robot, save_robot
-from ._rollout import RolloutOutput, pose_kinematics, rollout, step
-from ._rotations import euler_zyx_deg, interpolate_rotations, rot_x, rot_y, rot_z
-from ._state import WrapState, initial_state
-from ._statics import LinkWeight, external_torque, structure_matrix
-from ._tension import tension_distribution, wrench_closure, wrench_feasible
-from ._workspace import OrientationGrid, WorkspaceResult, euler_grid, tilt_grid, workspace
+from wrapjax import design as design
+from wrapjax._src.io.robot_toml import load_initial as load_initial
+from wrapjax._src.io.robot_toml import load_robot as load_robot
+from wrapjax._src.io.robot_toml import save_robot as save_robot
+from wrapjax._src.jacobian import jacobian_autodiff as jacobian_autodiff
+from wrapjax._src.jacobian import jacobian_closed_form as jacobian_closed_form
+from wrapjax._src.paper import paper_initial_state as paper_initial_state
+from wrapjax._src.paper import paper_robot as paper_robot
+from wrapjax._src.paper import paper_trajectory as paper_trajectory
+from wrapjax._src.robot import Robot as Robot
+from wrapjax._src.rollout import RolloutOutput as RolloutOutput
+from wrapjax._src.rollout import pose_kinematics as pose_kinematics
+from wrapjax._src.rollout import rollout as rollout
+from wrapjax._src.rollout import step as step
+from wrapjax._src.rotations import euler_zyx_deg as euler_zyx_deg
+from wrapjax._src.rotations import interpolate_rotations as interpolate_rotations
+from wrapjax._src.rotations import rot_x as rot_x
+from wrapjax._src.rotations import rot_y as rot_y
+from wrapjax._src.rotations import rot_z as rot_z
+from wrapjax._src.state import WrapState as WrapState
+from wrapjax._src.state import initial_state as initial_state
+from wrapjax._src.statics.structure import LinkWeight as LinkWeight
+from wrapjax._src.statics.structure import external_torque as external_torque
+from wrapjax._src.statics.structure import structure_matrix as structure_matrix
+from wrapjax._src.statics.tension import tension_distribution as tension_distribution
+from wrapjax._src.statics.tension import wrench_closure as wrench_closure
+from wrapjax._src.statics.tension import wrench_feasible as wrench_feasible
+from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
+from wrapjax._src.viz.rollout_plots import plot_lengths as plot_lengths
+from wrapjax._src.viz.workspace_plots import plot_workspace_slices as plot_workspace
+from wrapjax._src.workspace.sweep import OrientationGrid as OrientationGrid
+from wrapjax._src.workspace.sweep import WorkspaceResult as WorkspaceResult
+from wrapjax._src.workspace.sweep import euler_grid as euler_grid
+from wrapjax._src.workspace.sweep import tilt_grid as tilt_grid
+from wrapjax._src.workspace.sweep import workspace as workspace
 
 __version__ = "0.1.0"
 

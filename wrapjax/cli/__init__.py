@@ -1,6 +1,6 @@
 """Command-line entry point `wrapjax` (also `python -m wrapjax`).
 
-Each sub-command lives in its own module `_cli_<name>.py` exposing
+Each sub-command lives in its own module `wrapjax/cli/<name>.py` exposing
 `add_parser(subparsers)` (which registers the sub-command and sets `func` to its runner).
 """
 
@@ -26,9 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _SUBCOMMANDS:
         try:
-            mod = importlib.import_module(f"wrapjax._cli_{name}")
+            mod = importlib.import_module(f"wrapjax.cli.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name != f"wrapjax._cli_{name}":
+            if exc.name != f"wrapjax.cli.{name}":
                 raise
             continue
         mod.add_parser(sub)

@@ -40,18 +40,18 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ._robot import Robot
-from ._rollout import DEFAULT_MAX_STEP_RAD, pose_kinematics, rollout
-from ._rotations import euler_zyx_deg, rot_y, rot_z
-from ._state import WrapState, cable_geometries, initial_state
-from ._statics import (
+from wrapjax._src.numerics import TWO_PI
+from wrapjax._src.robot import Robot
+from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, pose_kinematics, rollout
+from wrapjax._src.rotations import euler_zyx_deg, rot_y, rot_z
+from wrapjax._src.state import WrapState, cable_geometries, initial_state
+from wrapjax._src.statics.structure import (
     LinkWeight,
     external_torque,
     straight_interference,
     straight_structure_matrix,
 )
-from ._tension import check_tension_bounds, wrench_closure, wrench_feasible
-from ._wrap_step import TWO_PI
+from wrapjax._src.statics.tension import check_tension_bounds, wrench_closure, wrench_feasible
 
 __all__ = [
     "OrientationGrid",

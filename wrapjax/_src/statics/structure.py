@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._robot import Robot
+from wrapjax._src.robot import Robot
 
 __all__ = [
     "LinkWeight",

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ._robot import Robot
+from wrapjax._src.robot import Robot
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -51,11 +51,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._robot import Robot
-from ._rollout import DEFAULT_MAX_STEP_RAD, RolloutOutput, rollout
-from ._rotations import rot_y, rot_z, validate_rotations
-from ._state import WrapState, cable_geometries
-from ._wrap_step import TWO_PI, wrap_transition
+from wrapjax._src.kernels.link_wrap import wrap_transition
+from wrapjax._src.numerics import TWO_PI
+from wrapjax._src.robot import Robot
+from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, RolloutOutput, rollout
+from wrapjax._src.rotations import rot_y, rot_z, validate_rotations
+from wrapjax._src.state import WrapState, cable_geometries
 
 __all__ = [
     "Target",

@@ -20,12 +20,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import CableGeometry, to_world_components
-from ._jacobian import jacobian_closed_form
-from ._robot import Robot
-from ._rotations import interpolate_rotations, validate_rotations
-from ._state import WrapState, cable_geometries
-from ._wrap_step import cable_kinematics_components, wrap_transition
+from wrapjax._src.jacobian import jacobian_closed_form
+from wrapjax._src.kernels.link_geometry import CableGeometry, to_world_components
+from wrapjax._src.kernels.link_wrap import cable_kinematics_components, wrap_transition
+from wrapjax._src.robot import Robot
+from wrapjax._src.rotations import interpolate_rotations, validate_rotations
+from wrapjax._src.state import WrapState, cable_geometries
 
 __all__ = ["RolloutOutput", "rollout", "step", "pose_kinematics"]
 

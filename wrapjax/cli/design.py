@@ -81,7 +81,7 @@ def add_parser(sub) -> None:
 
 
 def _objective(name: str, target):
-    from . import design
+    from wrapjax import design
 
     if name == "closure":
         return design.closure_objective(target)
@@ -95,7 +95,7 @@ def _objective(name: str, target):
 def _travel(robot, target) -> float:
     import numpy as np
 
-    from ._objectives import _target_rollout_jit
+    from wrapjax._src.design.objectives import _target_rollout_jit
 
     out = _target_rollout_jit(robot, target)
     length = np.asarray(out.length, dtype=np.float64)
@@ -108,8 +108,8 @@ def run(args) -> int:
     import numpy as np
     import optax
 
-    from . import design
-    from ._robot_io import load_initial, load_robot, save_robot
+    from wrapjax import design
+    from wrapjax._src.io.robot_toml import load_initial, load_robot, save_robot
 
     dtype = jnp.float32 if args.float32 else None
     if args.paper == (args.robot is not None):

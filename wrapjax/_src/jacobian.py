@@ -36,7 +36,7 @@ def jacobian_autodiff(robot, R: jax.Array, lam: jax.Array, w_state: jax.Array) -
         lam: (m,) wrap directions.
         w_state: (m,) wrap angles of the state (fix the branch), rad.
     """
-    from ._rollout import pose_kinematics
+    from wrapjax._src.rollout import pose_kinematics
 
     def lengths(delta):
         Rp = (jnp.eye(3, dtype=R.dtype) + hat(delta)) @ R

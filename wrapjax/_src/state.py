@@ -8,10 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import CableGeometry, cable_geometry, cable_points
-from ._robot import Robot
-from ._rotations import validate_rotations
-from ._wrap_step import TWO_PI
+from wrapjax._src.kernels.link_geometry import CableGeometry, cable_geometry, cable_points
+from wrapjax._src.numerics import TWO_PI
+from wrapjax._src.robot import Robot
+from wrapjax._src.rotations import validate_rotations
 
 __all__ = ["WrapState", "initial_state", "cable_geometries"]
 

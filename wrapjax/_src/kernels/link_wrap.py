@@ -17,22 +17,19 @@ revolution count, which changes exactly when the leave point crosses the `+x_i` 
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from ._geometry import CableGeometry
+from wrapjax._src.kernels.link_geometry import CableGeometry
+from wrapjax._src.numerics import TWO_PI, safe_norm_components
 
 __all__ = [
-    "TWO_PI",
     "Transition",
     "wrap_transition",
     "cable_kinematics_components",
 ]
-
-TWO_PI = 2.0 * math.pi
 
 
 class Transition(NamedTuple):
@@ -100,16 +97,6 @@ def wrap_transition(
     return Transition(lam, n, w, jump_ambiguous | entry_ambiguous)
 
 
-def _safe_norm_components(*v: jax.Array) -> jax.Array:
-    """|v| of the vector whose components are `v`, elementwise, with a finite gradient at
-    v = 0 (double-where guard)."""
-    sq = v[0] * v[0]
-    for c in v[1:]:
-        sq = sq + c * c
-    nz = sq > 0
-    return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
-
-
 def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array):
     """Length, leave point, pitch and direction of cables given their wrap state.
 
@@ -138,8 +125,8 @@ def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, 
     w = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
 
     unrolled = a * w + g.t
-    len_wrapped = _safe_norm_components(unrolled, g.z)
-    len_free = _safe_norm_components(g.x - a, g.y, g.z)
+    len_wrapped = safe_norm_components(unrolled, g.z)
+    len_free = safe_norm_components(g.x - a, g.y, g.z)
     length = jnp.where(wrapped, len_wrapped, len_free)
 
     denom = w + g.t / a
@@ -156,7 +143,7 @@ def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, 
     sin_ang = jnp.where(wrapped, (y_s * a - lam_f * (x_s * g.t)) * inv_rho2, 0.0)
     B_i = (a * cos_ang, a * sin_ang, b * w)
     d = (g.x - B_i[0], g.y - B_i[1], g.z - B_i[2])
-    dn = _safe_norm_components(*d)
+    dn = safe_norm_components(*d)
     dn_s = jnp.where(dn > 0, dn, 1.0)
     u_i = (d[0] / dn_s, d[1] / dn_s, d[2] / dn_s)
     return length, w, B_i, u_i, b

@@ -79,8 +79,7 @@ def run(args) -> int:
     import jax
 
     import wrapjax as wj
-
-    from ._report import rollout_to_json
+    from wrapjax._src.io.report import rollout_to_json
 
     dtype = jax.numpy.float32 if args.float32 else None
     robot = wj.load_robot(args.robot, dtype=dtype)
@@ -93,7 +92,7 @@ def run(args) -> int:
     )
     x = np.arange(len(angles))
     if not args.no_plots:
-        from ._plot import plot_configuration, plot_lengths
+        from wrapjax._src.viz.rollout_plots import plot_configuration, plot_lengths
 
         outdir = Path(args.out_dir)
         outdir.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ def plot_workspace_slices(result: Any, path: str | Path, *, max_slices: int = 4)
     Returns:
         The written path.
     """
-    from ._plot import _plt
+    from wrapjax._src.viz.rollout_plots import _plt
 
     plt = _plt()
 

@@ -68,10 +68,10 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Runs the sub-command; returns the exit code."""
-    from . import _paper
-    from ._robot_io import load_initial, load_robot
-    from ._state import initial_state
-    from ._workspace import euler_grid, tilt_grid, workspace
+    from wrapjax._src import paper as _paper
+    from wrapjax._src.io.robot_toml import load_initial, load_robot
+    from wrapjax._src.state import initial_state
+    from wrapjax._src.workspace.sweep import euler_grid, tilt_grid, workspace
 
     if args.paper == (args.robot is not None):
         raise ValueError("give a robot TOML file or --paper (exactly one)")
@@ -110,7 +110,7 @@ def run(args) -> int:
     )
     summary = {"robot": name, **res.summary()}
     if args.out:
-        from ._plot_workspace import plot_workspace_slices
+        from wrapjax._src.viz.workspace_plots import plot_workspace_slices
 
         summary["out"] = str(plot_workspace_slices(res, args.out))
     if args.json:

@@ -7,9 +7,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ._robot import Robot
-from ._rotations import rot_y, rot_z
-from ._state import WrapState, initial_state
+from wrapjax._src.robot import Robot
+from wrapjax._src.rotations import rot_y, rot_z
+from wrapjax._src.state import WrapState, initial_state
 
 __all__ = ["paper_robot", "paper_initial_state", "paper_trajectory", "PAPER_LAM0"]
 

@@ -35,8 +35,7 @@ def run(args) -> int:
     import numpy as np
 
     import wrapjax as wj
-
-    from ._report import format_summary, rollout_to_json, summarize_rollout
+    from wrapjax._src.io.report import format_summary, rollout_to_json, summarize_rollout
 
     dtype = jax.numpy.float32 if args.float32 else None
     robot = wj.paper_robot(dtype=dtype)
@@ -45,7 +44,7 @@ def run(args) -> int:
     _, out = jax.jit(wj.rollout)(robot, R, state0)
     files = []
     if not args.no_plots:
-        from ._plot import plot_configuration, plot_lengths
+        from wrapjax._src.viz.rollout_plots import plot_configuration, plot_lengths
 
         outdir = Path(args.out_dir)
         outdir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,25 @@
+"""The one home of numerical constants and guarded elementary functions.
+
+Kernels import their epsilons and guards from here, so that a threshold is chosen once.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["TWO_PI", "safe_norm_components"]
+
+TWO_PI = 2.0 * math.pi
+
+
+def safe_norm_components(*v: jax.Array) -> jax.Array:
+    """|v| of the vector whose components are `v`, elementwise, with a finite gradient at
+    v = 0 (double-where guard)."""
+    sq = v[0] * v[0]
+    for c in v[1:]:
+        sq = sq + c * c
+    nz = sq > 0
+    return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)

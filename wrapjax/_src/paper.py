@@ -29,7 +29,7 @@ def paper_robot(dtype=None) -> Robot:
     P = np.array([[39.0, 0.0, 0.0], [0.0, 39.0, 0.0], [-39.0, 0.0, 0.0], [0.0, -39.0, 0.0]])
     rA = np.array([0.0, math.pi / 3, math.pi, 4 * math.pi / 3])
     h = np.array([14.2, 16.2, 20.2, 24.2])
-    return Robot(a=1.0, P=P, rA=rA, h=h, dtype=dtype)
+    return Robot(a=1.0, P=P, rA=rA, h=h, dtype=dtype, name="paper", units="cm")
 
 
 def paper_initial_state(robot: Robot | None = None, R0=None) -> WrapState:

@@ -1,7 +1,9 @@
 """The robot description: a cylindrical link on a spherical joint and its cables.
 
 `Robot` is a JAX pytree whose array fields are the parameters a designer differentiates
-(`a`, `P`, `rA`, `h`, and the optional link length `L`). Validation runs only in the
+(`a`, `P`, `rA`, `h`, and the optional link length `L`). Its `name` and `units` are static
+metadata (pytree aux data, not leaves): they are carried unchanged through `jit`, `grad`,
+`tree_map` and unflattening, and never differentiated. Validation runs only in the
 user-facing constructor, on concrete values; pytree reconstruction (inside `jit`, `grad`,
 optax updates) bypasses it, so gradient pytrees of any value are legal.
 """
@@ -15,9 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Robot", "validate_robot_arrays"]
+__all__ = ["Robot", "validate_robot_arrays", "validate_robot_metadata"]
 
 _FIELDS = ("a", "P", "rA", "h", "L")
+_META = ("name", "units")
 
 
 def _float_dtype(dtype: Any) -> Any:
@@ -99,10 +102,10 @@ def validate_robot_arrays(a: Any, P: Any, rA: Any, h: Any, L: Any = None) -> tup
 class Robot:
     """A single-link cable robot: a cylinder of radius `a` on a spherical joint at the origin.
 
-    The link frame {Oc} has its z-axis along the cylinder axis. Cable i runs from the base
-    point `P[i]` (world frame {O}) to the attachment point
-    `A_i = (a cos rA[i], a sin rA[i], h[i])` (link frame). Lengths are in the user's unit
-    (the paper uses cm); angles in rad.
+    The link frame {Oc} has its z-axis along the cylinder axis; at `R = I` the link points
+    along world +z. Cable i (numbered from 1 in messages) runs from the base point `P[i]`
+    (world frame {O}) to the attachment point `A_i = (a cos rA[i], a sin rA[i], h[i])`
+    (link frame). Lengths are in the robot's `units` (the paper uses cm); angles in rad.
 
     Attributes:
         a: () cylinder radius.
@@ -110,6 +113,9 @@ class Robot:
         rA: (m,) attachment angles, rad.
         h: (m,) attachment heights, link frame.
         L: optional () link length (the cylinder spans z in [0, L]); None = infinite.
+        name: optional str, a label (static metadata, not a pytree leaf).
+        units: optional str, the length unit of `a`, `P`, `h`, `L` (e.g. "cm", "m"); used to
+            label plots and written to robot files (static metadata, not a pytree leaf).
     """
 
     a: jax.Array
@@ -117,8 +123,21 @@ class Robot:
     rA: jax.Array
     h: jax.Array
     L: jax.Array | None
+    name: str | None
+    units: str | None
 
-    def __init__(self, a: Any, P: Any, rA: Any, h: Any, L: Any = None, *, dtype: Any = None):
+    def __init__(
+        self,
+        a: Any,
+        P: Any,
+        rA: Any,
+        h: Any,
+        L: Any = None,
+        *,
+        dtype: Any = None,
+        name: str | None = None,
+        units: str | None = None,
+    ):
         """Validates the parameters and stores them as JAX arrays of `dtype`.
 
         Args:
@@ -129,14 +148,20 @@ class Robot:
             L: optional link length.
             dtype: float dtype of the stored arrays (default: JAX's default float, float64
                 when `jax_enable_x64` is on).
+            name: optional label.
+            units: optional length unit (e.g. "cm", "m"), for labels and files only: no
+                value is converted.
 
         Raises:
             ValueError: on bad input, naming the field (see `validate_robot_arrays`).
         """
         vals = validate_robot_arrays(a, P, rA, h, L)
+        meta = validate_robot_metadata(name, units)
         dt = _float_dtype(dtype)
-        for name, val in zip(_FIELDS, vals, strict=True):
-            object.__setattr__(self, name, None if val is None else jnp.asarray(val, dtype=dt))
+        for field, val in zip(_FIELDS, vals, strict=True):
+            object.__setattr__(self, field, None if val is None else jnp.asarray(val, dtype=dt))
+        for field, val in zip(_META, meta, strict=True):
+            object.__setattr__(self, field, val)
 
     @property
     def m(self) -> int:
@@ -153,25 +178,62 @@ class Robot:
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), self)
 
     def replace(self, **changes: Any) -> Robot:
-        """A validated copy with some fields replaced (e.g. `robot.replace(h=new_h)`)."""
-        kw = {f: getattr(self, f) for f in _FIELDS}
+        """A validated copy with some fields replaced (e.g. `robot.replace(h=new_h)`).
+
+        `name` and `units` are kept unless given in `changes`.
+        """
+        kw = {f: getattr(self, f) for f in _FIELDS + _META}
         kw.update(changes)
         return Robot(**kw, dtype=self.P.dtype)
 
+    def replace_unchecked(self, **changes: Any) -> Robot:
+        """A copy with some array fields replaced, without validation (works under `jit`).
+
+        Keeps `name` and `units` (the pytree structure is unchanged), so the result can be
+        combined with `self` in `tree_map` (e.g. optax updates).
+        """
+        bad = set(changes) - set(_FIELDS)
+        if bad:
+            raise ValueError(f"replace_unchecked: unknown field(s) {sorted(bad)}")
+        return _unflatten(_aux(self), tuple(changes.get(f, getattr(self, f)) for f in _FIELDS))
+
     def __repr__(self) -> str:
         L = None if self.L is None else float(np.asarray(self.L))
-        return f"Robot(m={self.m}, a={np.asarray(self.a)!r}, L={L}, dtype={self.P.dtype})"
+        meta = "".join(f", {f}={getattr(self, f)!r}" for f in _META if getattr(self, f) is not None)
+        return f"Robot(m={self.m}, a={np.asarray(self.a)!r}, L={L}{meta}, dtype={self.P.dtype})"
+
+
+def validate_robot_metadata(name: Any, units: Any) -> tuple[str | None, str | None]:
+    """Checks `name` and `units` (each None or a non-empty string) and returns them.
+
+    Raises:
+        ValueError: naming the field, for a value that is not a string or is empty.
+    """
+    for field, val in (("name", name), ("units", units)):
+        if val is None:
+            continue
+        if not isinstance(val, str):
+            raise ValueError(f"Robot.{field}: expected a string or None, got {val!r}")
+        if not val.strip():
+            raise ValueError(f"Robot.{field}: expected a non-empty string or None, got {val!r}")
+    return name, units
+
+
+def _aux(r: Robot) -> tuple[str | None, str | None]:
+    return tuple(getattr(r, f, None) for f in _META)
 
 
 def _flatten_with_keys(r: Robot):
     children = tuple((jax.tree_util.GetAttrKey(f), getattr(r, f)) for f in _FIELDS)
-    return children, None
+    return children, _aux(r)
 
 
-def _unflatten(_aux: None, children) -> Robot:
+def _unflatten(aux: tuple[str | None, str | None] | None, children) -> Robot:
     obj = object.__new__(Robot)
-    for name, val in zip(_FIELDS, children, strict=True):
-        object.__setattr__(obj, name, val)
+    for field, val in zip(_FIELDS, children, strict=True):
+        object.__setattr__(obj, field, val)
+    for field, val in zip(_META, aux if aux is not None else (None, None), strict=True):
+        object.__setattr__(obj, field, val)
     return obj
 
 
@@ -179,5 +241,5 @@ jax.tree_util.register_pytree_with_keys(
     Robot,
     _flatten_with_keys,
     _unflatten,
-    flatten_func=lambda r: (tuple(getattr(r, f) for f in _FIELDS), None),
+    flatten_func=lambda r: (tuple(getattr(r, f) for f in _FIELDS), _aux(r)),
 )

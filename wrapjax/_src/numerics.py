@@ -23,3 +23,10 @@ def safe_norm_components(*v: jax.Array) -> jax.Array:
         sq = sq + c * c
     nz = sq > 0
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
+
+
+# Trajectory files (wrapjax/_src/io/trajectory_csv.py): a quaternion row with a smaller norm is
+# refused as zero; a rotation-matrix row (printed to a few digits) is accepted when
+# max |R^T R - I| and |det R - 1| are within this tolerance, then projected onto SO(3).
+QUATERNION_MIN_NORM = 1e-12
+TRAJECTORY_MATRIX_TOL = 1e-4

@@ -32,6 +32,7 @@ Layout (dependencies point one way, top to bottom):
 """
 
 from wrapjax import design as design
+from wrapjax._src.io.mjcf import load_mjcf as load_mjcf
 from wrapjax._src.io.robot_toml import load_initial as load_initial
 from wrapjax._src.io.robot_toml import load_robot as load_robot
 from wrapjax._src.io.robot_toml import save_robot as save_robot
@@ -58,6 +59,8 @@ from wrapjax._src.statics.structure import structure_matrix as structure_matrix
 from wrapjax._src.statics.tension import tension_distribution as tension_distribution
 from wrapjax._src.statics.tension import wrench_closure as wrench_closure
 from wrapjax._src.statics.tension import wrench_feasible as wrench_feasible
+from wrapjax._src.tree.kinematics import body_poses as body_poses
+from wrapjax._src.tree.model import Model as Model
 from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
 from wrapjax._src.viz.rollout_plots import plot_lengths as plot_lengths
 from wrapjax._src.viz.workspace_plots import plot_workspace_slices as plot_workspace

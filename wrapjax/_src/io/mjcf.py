@@ -1,0 +1,182 @@
+"""`load_mjcf`: a `Model` from a MuJoCo MJCF file, XML string or compiled `mujoco.MjModel`.
+
+MuJoCo's compiler does the parsing (defaults, includes, frames, angle units); the `Model` is read
+from the compiled mjModel's arrays. Supported: bodies, hinge/slide/ball/free joints, sites, and
+spatial tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite on
+the geom's own body and outside the surface) and pulleys. Anything else that changes tendon
+kinematics is refused with a ValueError naming the tendon / joint / body and the element.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wrapjax._src.tree.model import JOINT_TYPES, Model, PathElement
+
+__all__ = ["load_mjcf"]
+
+
+def _compile(source: Any):
+    import mujoco
+
+    if isinstance(source, mujoco.MjModel):
+        return source, "MjModel"
+    if isinstance(source, str) and source.lstrip().startswith("<"):
+        try:
+            return mujoco.MjModel.from_xml_string(source), "XML string"
+        except ValueError as e:
+            raise ValueError(f"MJCF XML string: MuJoCo could not compile it: {e}") from e
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such MJCF file")
+        try:
+            return mujoco.MjModel.from_xml_path(str(path)), str(path)
+        except ValueError as e:
+            raise ValueError(f"{path}: MuJoCo could not compile it: {e}") from e
+    raise TypeError(
+        f"load_mjcf: expected a file path, an XML string or a mujoco.MjModel, got "
+        f"{type(source).__name__}"
+    )
+
+
+def _name(m, obj, i: int) -> str:
+    import mujoco
+
+    return mujoco.mj_id2name(m, obj, i) or ""
+
+
+def _label(kind: str, name: str, i: int) -> str:
+    return f"{kind} {i + 1}" + (f" ({name!r})" if name else "")
+
+
+def load_mjcf(source: Any) -> Model:
+    """Builds a `Model` from MJCF.
+
+    Args:
+        source: path to an MJCF file, an MJCF XML string (starting with '<'), or a compiled
+            `mujoco.MjModel`.
+
+    Returns:
+        The `Model`: all bodies, joints and sites; the sphere/cylinder geoms used by tendons as
+        wrap surfaces (in order of first use); every tendon (all must be spatial).
+
+    Raises:
+        ValueError: naming the file and the tendon (name or 1-based index) / joint / body and
+            the element that is not supported (fixed tendons, other wrap geoms, sidesites
+            inside the surface or on another body, mocap bodies, unknown joint types).
+    """
+    import mujoco
+
+    m, where = _compile(source)
+    OBJ = mujoco.mjtObj
+
+    def fail(msg: str):
+        raise ValueError(f"{where}: {msg}")
+
+    body_names = [_name(m, OBJ.mjOBJ_BODY, i) for i in range(m.nbody)]
+    for i in range(m.nbody):
+        if m.body_mocapid[i] >= 0:
+            fail(f"{_label('body', body_names[i], i)}: mocap bodies are not supported")
+    jnt_names = [_name(m, OBJ.mjOBJ_JOINT, i) for i in range(m.njnt)]
+    jnt_type = []
+    for j in range(m.njnt):
+        t = int(m.jnt_type[j])
+        if not 0 <= t < len(JOINT_TYPES):
+            fail(f"{_label('joint', jnt_names[j], j)}: joint type {t} is not supported")
+        jnt_type.append(JOINT_TYPES[t])  # mjtJoint: FREE=0, BALL=1, SLIDE=2, HINGE=3
+
+    geom_names = [_name(m, OBJ.mjOBJ_GEOM, i) for i in range(m.ngeom)]
+    site_names = [_name(m, OBJ.mjOBJ_SITE, i) for i in range(m.nsite)]
+    W = mujoco.mjtWrap
+    G = mujoco.mjtGeom
+    surf_of: dict[int, int] = {}
+    pulleys: list[float] = []
+    tendons = []
+    tendon_names = [_name(m, OBJ.mjOBJ_TENDON, i) for i in range(m.ntendon)]
+    for t in range(m.ntendon):
+        tl = _label("tendon", tendon_names[t], t)
+        adr, num = int(m.tendon_adr[t]), int(m.tendon_num[t])
+        path = []
+        for k in range(adr, adr + num):
+            el = f"{tl}, path element {k - adr + 1}"
+            wt, obj, prm = int(m.wrap_type[k]), int(m.wrap_objid[k]), float(m.wrap_prm[k])
+            if wt == W.mjWRAP_JOINT:
+                fail(f"{el}: fixed tendons (joint {jnt_names[obj]!r}) are not supported")
+            elif wt == W.mjWRAP_SITE:
+                path.append(PathElement("site", obj))
+            elif wt == W.mjWRAP_PULLEY:
+                path.append(PathElement("pulley", len(pulleys)))
+                pulleys.append(prm)
+            elif wt in (W.mjWRAP_SPHERE, W.mjWRAP_CYLINDER):
+                gl = _label("geom", geom_names[obj], obj)
+                gt = int(m.geom_type[obj])
+                if gt not in (G.mjGEOM_SPHERE, G.mjGEOM_CYLINDER):
+                    fail(f"{el}: wrap {gl} of geom type {gt} is not a sphere or cylinder")
+                side = int(round(prm))
+                if side >= 0:
+                    sl = _label("sidesite", site_names[side], side)
+                    if m.site_bodyid[side] != m.geom_bodyid[obj]:
+                        fail(
+                            f"{el}: {sl} is not on the body of its wrap {gl}: sidesites on "
+                            f"another body are not supported"
+                        )
+                    # The sidesite in the geom frame (a fixed point, same body).
+                    rel = _site_in_geom(m, side, obj)
+                    if np.linalg.norm(rel) < m.geom_size[obj, 0]:
+                        fail(
+                            f"{el}: {sl} lies inside its wrap {gl}: MuJoCo's inside wrapping "
+                            f"is not supported"
+                        )
+                if obj not in surf_of:
+                    surf_of[obj] = len(surf_of)
+                path.append(PathElement("wrap", surf_of[obj], side))
+            else:
+                fail(f"{el}: wrap type {wt} is not supported")
+        tendons.append(tuple(path))
+
+    geoms = list(surf_of)
+    gtype = {int(G.mjGEOM_SPHERE): "sphere", int(G.mjGEOM_CYLINDER): "cylinder"}
+    try:
+        return Model(
+            body_parent=[-1] + [int(p) for p in m.body_parentid[1:]],
+            body_pos=m.body_pos,
+            body_quat=m.body_quat,
+            jnt_type=jnt_type,
+            jnt_body=m.jnt_bodyid,
+            jnt_axis=m.jnt_axis,
+            jnt_pos=m.jnt_pos,
+            jnt_range=m.jnt_range,
+            jnt_limited=m.jnt_limited.astype(bool),
+            qpos0=m.qpos0,
+            site_body=m.site_bodyid,
+            site_pos=m.site_pos,
+            site_quat=m.site_quat,
+            wrap_type=[gtype[int(m.geom_type[g])] for g in geoms],
+            wrap_body=[int(m.geom_bodyid[g]) for g in geoms],
+            wrap_pos=np.reshape([m.geom_pos[g] for g in geoms], (-1, 3)),
+            wrap_quat=np.reshape([m.geom_quat[g] for g in geoms], (-1, 4)),
+            wrap_radius=[float(m.geom_size[g, 0]) for g in geoms],
+            pulley_divisor=pulleys,
+            tendons=tendons,
+            body_names=body_names,
+            jnt_names=jnt_names,
+            site_names=site_names,
+            wrap_names=[geom_names[g] for g in geoms],
+            tendon_names=tendon_names,
+        )
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from e
+
+
+def _site_in_geom(m, site: int, geom: int) -> np.ndarray:
+    """Position of `site` in the frame of `geom` (both on the same body)."""
+    import mujoco
+
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, m.geom_quat[geom])
+    return R.reshape(3, 3).T @ (m.site_pos[site] - m.geom_pos[geom])

@@ -1,0 +1,489 @@
+"""`Model`: a kinematic tree with sites, wrap surfaces and spatial tendons, as a JAX pytree.
+
+The model follows MuJoCo's conventions (mjModel's fields of the same names):
+
+* body 0 is the world; every other body `i` has a parent `body_parent[i] < i` and a fixed
+  offset from it, `body_pos[i]` (parent frame, length unit) and `body_quat[i]` (w, x, y, z);
+* joints belong to bodies (`jnt_body`, non-decreasing: a body's joints are consecutive and
+  composed in order); `jnt_type` in {"free", "ball", "slide", "hinge"}; `jnt_axis` (child body
+  frame, unit); `jnt_pos` the joint's anchor in the child body frame; `qpos0` the reference
+  configuration (hinge/slide angle/offset measured from it, as in MuJoCo);
+* qpos: hinge angle (rad), slide offset (length), ball unit quaternion (w, x, y, z), free
+  position (world) then unit quaternion; qvel: one entry per hinge/slide, the angular velocity
+  in the child (local) frame for a ball, and for a free joint the world linear velocity then
+  the local angular velocity;
+* sites: `site_body`, `site_pos`, `site_quat` in the body frame;
+* wrap surfaces: geoms of type "cylinder" (axis = local z) or "sphere": `wrap_body`,
+  `wrap_pos`, `wrap_quat` (geom frame in the body frame), `wrap_radius`;
+* tendons: each an ordered path of `PathElement`s, as MuJoCo's spatial tendons: sites, wrap
+  surfaces between two sites (optionally with a sidesite), and pulleys that start a new branch
+  whose lengths are divided by the pulley's divisor (`pulley_divisor`).
+
+Arrays are the pytree's leaves (differentiable: body offsets, joint axes and anchors, site
+positions, radii, ...); the structure (parents, joint types and addresses, tendon paths, names)
+is static auxiliary data. All validation happens in the constructor; the pytree's unflatten
+bypasses it so that JAX transformations can rebuild the model with tracers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "JOINT_TYPES",
+    "WRAP_TYPES",
+    "Model",
+    "PathElement",
+    "StraightSegment",
+    "WrapSegment",
+]
+
+JOINT_TYPES = ("free", "ball", "slide", "hinge")
+WRAP_TYPES = ("cylinder", "sphere")
+_NQ = {"free": 7, "ball": 4, "slide": 1, "hinge": 1}
+_NV = {"free": 6, "ball": 3, "slide": 1, "hinge": 1}
+# Unit quaternions and axes must be unit to this tolerance (MuJoCo's compiler normalises them).
+_UNIT_TOL = 1e-9
+
+
+class PathElement(NamedTuple):
+    """One element of a spatial tendon's path.
+
+    Attributes:
+        kind: "site", "wrap" or "pulley".
+        index: site index ("site"), wrap-surface index ("wrap") or pulley index into
+            `Model.pulley_divisor` ("pulley").
+        sidesite: site index of the wrap's sidesite, -1 for none (only for "wrap").
+    """
+
+    kind: str
+    index: int
+    sidesite: int = -1
+
+
+class StraightSegment(NamedTuple):
+    """A straight piece of a tendon between two consecutive sites (static plan)."""
+
+    tendon: int
+    site0: int
+    site1: int
+    pulley: int  # index into pulley_divisor of the branch, -1 for divisor 1
+
+
+class WrapSegment(NamedTuple):
+    """A site -> surface -> site piece of a tendon (static plan); the model's wraps are
+    numbered in tendon, then path order (`Model.wrap_segments`)."""
+
+    tendon: int
+    site0: int
+    surface: int
+    site1: int
+    sidesite: int
+    pulley: int
+
+
+_LEAVES = (
+    "body_pos",
+    "body_quat",
+    "jnt_axis",
+    "jnt_pos",
+    "jnt_range",
+    "qpos0",
+    "site_pos",
+    "site_quat",
+    "wrap_pos",
+    "wrap_quat",
+    "wrap_radius",
+    "pulley_divisor",
+)
+_STATIC = (
+    "body_parent",
+    "jnt_type",
+    "jnt_body",
+    "jnt_limited",
+    "site_body",
+    "wrap_body",
+    "wrap_type",
+    "tendons",
+    "body_names",
+    "jnt_names",
+    "site_names",
+    "wrap_names",
+    "tendon_names",
+)
+
+
+def _arr(x: Any, shape: tuple, name: str) -> jax.Array:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{name}: expected a float array of shape {shape}, got {x!r}") from e
+    if a.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"{name}: non-finite value at index {tuple(int(i) for i in bad)}")
+    return jnp.asarray(a)
+
+
+def _ints(x: Any, n: int, name: str, lo: int, hi: int) -> tuple[int, ...]:
+    try:
+        t = tuple(int(v) for v in x)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{name}: expected {n} integers, got {x!r}") from e
+    if len(t) != n:
+        raise ValueError(f"{name}: expected {n} entries, got {len(t)}")
+    for i, v in enumerate(t):
+        if not lo <= v < hi:
+            raise ValueError(f"{name}[{i}] = {v}: expected an index in [{lo}, {hi})")
+    return t
+
+
+def _names(x: Any, n: int, name: str, prefix: str) -> tuple[str, ...]:
+    if x is None:
+        return tuple(f"{prefix} {i + 1}" for i in range(n))
+    t = tuple(str(v) for v in x)
+    if len(t) != n:
+        raise ValueError(f"{name}: expected {n} names, got {len(t)}")
+    return t
+
+
+def _check_unit(a: np.ndarray, name: str) -> None:
+    if a.size == 0:
+        return
+    err = np.abs(np.linalg.norm(a, axis=-1) - 1.0)
+    i = int(np.argmax(err))
+    if err[i] > _UNIT_TOL:
+        raise ValueError(f"{name}[{i}]: expected a unit vector, got norm {1.0 - err[i]:.12g}")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Model:
+    """A kinematic tree with sites, wrap surfaces and spatial tendons (see the module doc).
+
+    Shapes: nbody bodies (body 0 = world), njnt joints, nq / nv generalised coordinates /
+    velocities, nsite sites, nsurf wrap surfaces, npulley pulleys. Lengths in the model's unit,
+    angles in rad, quaternions (w, x, y, z) unit.
+
+    Attributes:
+        body_pos: (nbody, 3) body offset in the parent frame (row 0 unused).
+        body_quat: (nbody, 4) body orientation in the parent frame.
+        jnt_axis: (njnt, 3) unit joint axes, child body frame (unused for ball/free).
+        jnt_pos: (njnt, 3) joint anchors, child body frame.
+        jnt_range: (njnt, 2) joint range (rad or length), meaningful where `jnt_limited`.
+        qpos0: (nq,) reference configuration.
+        site_pos, site_quat: (nsite, 3), (nsite, 4) site frames in their bodies.
+        wrap_pos, wrap_quat: (nsurf, 3), (nsurf, 4) wrap-surface frames in their bodies.
+        wrap_radius: (nsurf,) radii.
+        pulley_divisor: (npulley,) divisors (> 0).
+        body_parent: parent of each body (-1 for the world).
+        jnt_type, jnt_body, jnt_limited: per-joint type, body and whether limited.
+        site_body, wrap_body, wrap_type: per-site body; per-surface body and type.
+        tendons: per tendon, its path as a tuple of `PathElement`.
+        body_names, jnt_names, site_names, wrap_names, tendon_names: names for messages.
+    """
+
+    body_pos: jax.Array
+    body_quat: jax.Array
+    jnt_axis: jax.Array
+    jnt_pos: jax.Array
+    jnt_range: jax.Array
+    qpos0: jax.Array
+    site_pos: jax.Array
+    site_quat: jax.Array
+    wrap_pos: jax.Array
+    wrap_quat: jax.Array
+    wrap_radius: jax.Array
+    pulley_divisor: jax.Array
+    body_parent: tuple[int, ...]
+    jnt_type: tuple[str, ...]
+    jnt_body: tuple[int, ...]
+    jnt_limited: tuple[bool, ...]
+    site_body: tuple[int, ...]
+    wrap_body: tuple[int, ...]
+    wrap_type: tuple[str, ...]
+    tendons: tuple[tuple[PathElement, ...], ...]
+    body_names: tuple[str, ...]
+    jnt_names: tuple[str, ...]
+    site_names: tuple[str, ...]
+    wrap_names: tuple[str, ...]
+    tendon_names: tuple[str, ...]
+
+    def __init__(
+        self,
+        *,
+        body_parent,
+        body_pos,
+        body_quat,
+        jnt_type=(),
+        jnt_body=(),
+        jnt_axis=None,
+        jnt_pos=None,
+        jnt_range=None,
+        jnt_limited=None,
+        qpos0=None,
+        site_body=(),
+        site_pos=None,
+        site_quat=None,
+        wrap_type=(),
+        wrap_body=(),
+        wrap_pos=None,
+        wrap_quat=None,
+        wrap_radius=None,
+        pulley_divisor=(),
+        tendons=(),
+        body_names=None,
+        jnt_names=None,
+        site_names=None,
+        wrap_names=None,
+        tendon_names=None,
+    ):
+        """Validates and stores the model (fields as in the class docstring)."""
+        s = object.__setattr__
+        parent = tuple(int(p) for p in body_parent)
+        nbody = len(parent)
+        if nbody < 1 or parent[0] != -1:
+            raise ValueError("body_parent: body 0 must be the world, with parent -1")
+        for i in range(1, nbody):
+            if not 0 <= parent[i] < i:
+                raise ValueError(
+                    f"body_parent[{i}] = {parent[i]}: expected a body before it, in [0, {i})"
+                )
+        s(self, "body_parent", parent)
+        s(self, "body_names", _names(body_names, nbody, "body_names", "body"))
+        s(self, "body_pos", _arr(body_pos, (nbody, 3), "body_pos"))
+        s(self, "body_quat", _arr(body_quat, (nbody, 4), "body_quat"))
+        _check_unit(np.asarray(self.body_quat), "body_quat")
+
+        jt = tuple(str(t) for t in jnt_type)
+        njnt = len(jt)
+        for i, t in enumerate(jt):
+            if t not in JOINT_TYPES:
+                raise ValueError(f"jnt_type[{i}] = {t!r}: expected one of {JOINT_TYPES}")
+        s(self, "jnt_type", jt)
+        s(self, "jnt_names", _names(jnt_names, njnt, "jnt_names", "joint"))
+        jb = _ints(jnt_body, njnt, "jnt_body", 1, max(nbody, 1))
+        for i in range(1, njnt):
+            if jb[i] < jb[i - 1]:
+                raise ValueError(
+                    f"jnt_body: joints must be grouped by body in body order "
+                    f"(joint {self.jnt_names[i]!r} on body {jb[i]} after body {jb[i - 1]})"
+                )
+        for i, t in enumerate(jt):
+            if t == "free":
+                if sum(b == jb[i] for b in jb) != 1:
+                    raise ValueError(
+                        f"joint {self.jnt_names[i]!r}: a free joint must be its body's only joint"
+                    )
+        s(self, "jnt_body", jb)
+        nq = sum(_NQ[t] for t in jt)
+        z3 = np.zeros((njnt, 3))
+        axis = _arr(
+            np.tile([0.0, 0.0, 1.0], (njnt, 1)) if jnt_axis is None else jnt_axis,
+            (njnt, 3),
+            "jnt_axis",
+        )
+        for i, t in enumerate(jt):
+            if t in ("hinge", "slide"):
+                _check_unit(np.asarray(axis)[i : i + 1], f"jnt_axis (joint {self.jnt_names[i]!r})")
+        s(self, "jnt_axis", axis)
+        s(self, "jnt_pos", _arr(z3 if jnt_pos is None else jnt_pos, (njnt, 3), "jnt_pos"))
+        rng = _arr(np.zeros((njnt, 2)) if jnt_range is None else jnt_range, (njnt, 2), "jnt_range")
+        lim = (False,) * njnt if jnt_limited is None else tuple(bool(v) for v in jnt_limited)
+        if len(lim) != njnt:
+            raise ValueError(f"jnt_limited: expected {njnt} entries, got {len(lim)}")
+        for i in range(njnt):
+            if lim[i] and not float(rng[i, 0]) <= float(rng[i, 1]):
+                raise ValueError(f"jnt_range (joint {self.jnt_names[i]!r}): lower > upper")
+        s(self, "jnt_range", rng)
+        s(self, "jnt_limited", lim)
+        if qpos0 is None:
+            q0 = []
+            for t in jt:
+                q0 += {"free": [0, 0, 0, 1, 0, 0, 0], "ball": [1, 0, 0, 0]}.get(t, [0])
+            qpos0 = q0
+        s(self, "qpos0", _arr(qpos0, (nq,), "qpos0"))
+
+        nsite = len(tuple(site_body))
+        s(self, "site_body", _ints(site_body, nsite, "site_body", 0, nbody))
+        s(self, "site_names", _names(site_names, nsite, "site_names", "site"))
+        s(
+            self,
+            "site_pos",
+            _arr(np.zeros((nsite, 3)) if site_pos is None else site_pos, (nsite, 3), "site_pos"),
+        )
+        unit4 = np.tile([1.0, 0.0, 0.0, 0.0], (nsite, 1))
+        s(
+            self,
+            "site_quat",
+            _arr(unit4 if site_quat is None else site_quat, (nsite, 4), "site_quat"),
+        )
+        _check_unit(np.asarray(self.site_quat), "site_quat")
+
+        wt = tuple(str(t) for t in wrap_type)
+        nsurf = len(wt)
+        s(self, "wrap_names", _names(wrap_names, nsurf, "wrap_names", "surface"))
+        for i, t in enumerate(wt):
+            if t not in WRAP_TYPES:
+                raise ValueError(
+                    f"wrap_type[{i}] = {t!r} (surface {self.wrap_names[i]!r}): expected one of "
+                    f"{WRAP_TYPES}"
+                )
+        s(self, "wrap_type", wt)
+        s(self, "wrap_body", _ints(wrap_body, nsurf, "wrap_body", 0, nbody))
+        s(
+            self,
+            "wrap_pos",
+            _arr(np.zeros((nsurf, 3)) if wrap_pos is None else wrap_pos, (nsurf, 3), "wrap_pos"),
+        )
+        unit4 = np.tile([1.0, 0.0, 0.0, 0.0], (nsurf, 1))
+        s(
+            self,
+            "wrap_quat",
+            _arr(unit4 if wrap_quat is None else wrap_quat, (nsurf, 4), "wrap_quat"),
+        )
+        _check_unit(np.asarray(self.wrap_quat), "wrap_quat")
+        rad = _arr(wrap_radius if wrap_radius is not None else np.zeros(0), (nsurf,), "wrap_radius")
+        for i in range(nsurf):
+            if not float(rad[i]) > 0:
+                raise ValueError(
+                    f"wrap_radius[{i}] (surface {self.wrap_names[i]!r}) = {float(rad[i])}: "
+                    f"expected > 0"
+                )
+        s(self, "wrap_radius", rad)
+        npul = len(tuple(np.asarray(pulley_divisor, dtype=float).reshape(-1)))
+        div = _arr(np.asarray(pulley_divisor, dtype=float).reshape(-1), (npul,), "pulley_divisor")
+        for i in range(npul):
+            if not float(div[i]) > 0:
+                raise ValueError(f"pulley_divisor[{i}] = {float(div[i])}: expected > 0")
+        s(self, "pulley_divisor", div)
+
+        paths = tuple(tuple(PathElement(*e) for e in path) for path in tendons)
+        s(self, "tendon_names", _names(tendon_names, len(paths), "tendon_names", "tendon"))
+        for t, path in enumerate(paths):
+            _check_path(self, t, path, nsite, nsurf, npul)
+        s(self, "tendons", paths)
+
+    # ----- sizes -----------------------------------------------------------------------
+    @property
+    def nbody(self) -> int:
+        return len(self.body_parent)
+
+    @property
+    def njnt(self) -> int:
+        return len(self.jnt_type)
+
+    @property
+    def nq(self) -> int:
+        return sum(_NQ[t] for t in self.jnt_type)
+
+    @property
+    def nv(self) -> int:
+        return sum(_NV[t] for t in self.jnt_type)
+
+    @property
+    def nsite(self) -> int:
+        return len(self.site_body)
+
+    @property
+    def ntendon(self) -> int:
+        return len(self.tendons)
+
+    @property
+    def nwrap(self) -> int:
+        """Number of wrap segments (site -> surface -> site pieces) over all tendons."""
+        return len(self.wrap_segments)
+
+    @property
+    def jnt_qposadr(self) -> tuple[int, ...]:
+        return tuple(int(v) for v in np.cumsum([0] + [_NQ[t] for t in self.jnt_type])[:-1])
+
+    @property
+    def jnt_dofadr(self) -> tuple[int, ...]:
+        return tuple(int(v) for v in np.cumsum([0] + [_NV[t] for t in self.jnt_type])[:-1])
+
+    @property
+    def straight_segments(self) -> tuple[StraightSegment, ...]:
+        return _plan(self)[0]
+
+    @property
+    def wrap_segments(self) -> tuple[WrapSegment, ...]:
+        return _plan(self)[1]
+
+    def tendon_label(self, t: int) -> str:
+        """User-facing name of tendon `t` (0-based in, 1-based out when unnamed)."""
+        name = self.tendon_names[t]
+        return f"tendon {t + 1}" + (f" ({name!r})" if name and name != f"tendon {t + 1}" else "")
+
+
+def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -> None:
+    label = model.tendon_label(t)
+    if len(path) < 2:
+        raise ValueError(f"{label}: a spatial tendon needs at least two path elements")
+    for k, e in enumerate(path):
+        where = f"{label}, element {k + 1}"
+        if e.kind not in ("site", "wrap", "pulley"):
+            raise ValueError(f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'pulley')")
+        hi = {"site": nsite, "wrap": nsurf, "pulley": npul}[e.kind]
+        if not 0 <= int(e.index) < hi:
+            raise ValueError(f"{where}: {e.kind} index {e.index} outside [0, {hi})")
+        if e.kind == "wrap":
+            if not -1 <= int(e.sidesite) < nsite:
+                raise ValueError(f"{where}: sidesite {e.sidesite} outside [-1, {nsite})")
+            prev = path[k - 1].kind if k > 0 else None
+            nxt = path[k + 1].kind if k + 1 < len(path) else None
+            if prev != "site" or nxt != "site":
+                raise ValueError(f"{where}: a wrap surface must sit between two sites")
+        if e.kind == "pulley":
+            if k == 0 or k == len(path) - 1:
+                raise ValueError(f"{where}: a pulley cannot start or end a tendon")
+            if path[k + 1].kind != "site" or path[k - 1].kind != "site":
+                raise ValueError(f"{where}: a pulley must sit between two sites")
+    if path[0].kind != "site" or path[-1].kind != "site":
+        raise ValueError(f"{label}: a spatial tendon must start and end with a site")
+
+
+def _plan(model: Model):
+    """Static segment plan of all tendons, following MuJoCo's mj_tendon traversal."""
+    straight: list[StraightSegment] = []
+    wraps: list[WrapSegment] = []
+    for t, path in enumerate(model.tendons):
+        pulley = -1
+        j = 0
+        while j < len(path) - 1:
+            e0, e1 = path[j], path[j + 1]
+            if e0.kind == "pulley" or e1.kind == "pulley":
+                if e0.kind == "pulley":
+                    pulley = e0.index
+                j += 1
+                continue
+            if e1.kind == "wrap":
+                wraps.append(
+                    WrapSegment(t, e0.index, e1.index, path[j + 2].index, e1.sidesite, pulley)
+                )
+                j += 2
+            else:
+                straight.append(StraightSegment(t, e0.index, e1.index, pulley))
+                j += 1
+    return tuple(straight), tuple(wraps)
+
+
+def _flatten(m: Model):
+    return tuple(getattr(m, k) for k in _LEAVES), tuple(getattr(m, k) for k in _STATIC)
+
+
+def _unflatten(aux, leaves) -> Model:
+    m = object.__new__(Model)
+    for k, v in zip(_LEAVES, leaves, strict=True):
+        object.__setattr__(m, k, v)
+    for k, v in zip(_STATIC, aux, strict=True):
+        object.__setattr__(m, k, v)
+    return m
+
+
+jax.tree_util.register_pytree_node(Model, _flatten, _unflatten)

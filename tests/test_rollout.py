@@ -243,7 +243,7 @@ def test_float32_agrees_with_float64():
 
 def test_wrap_change_bound_holds_on_dense_paths():
     """The certificate's bound exceeds the true variation of lam phi - beta along each step."""
-    from wrapjax._src.rollout import wrap_change_bound
+    from wrapjax._src.rollout import step_bound
     from wrapjax._src.state import cable_geometries
 
     rng = np.random.default_rng(11)
@@ -259,7 +259,8 @@ def test_wrap_change_bound_holds_on_dense_paths():
         else:
             R1 = rodrigues(rng.normal(size=3), rng.uniform(0.01, 1.5)) @ R0
         R = jnp.asarray(np.stack([R0, R1]))
-        bound, has = wrap_change_bound(robot, R, cable_geometries(robot, R))
+        sb = step_bound(robot, R, cable_geometries(robot, R))
+        bound, has = sb.wrap_rad, sb.exists
         dense = wj.interpolate_rotations(R, 4000)
         g = cable_geometries(robot, dense)
         outside = np.asarray(g.outside).all(axis=0)

@@ -27,7 +27,7 @@ from wrapjax._src.robot import Robot
 from wrapjax._src.rotations import interpolate_rotations, validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries
 
-__all__ = ["RolloutOutput", "rollout", "step", "pose_kinematics"]
+__all__ = ["RolloutOutput", "StepBound", "rollout", "step", "step_bound", "pose_kinematics"]
 
 DEFAULT_MAX_STEP_RAD = 0.5 * math.pi
 
@@ -62,14 +62,40 @@ class RolloutOutput(NamedTuple):
     valid: jax.Array
 
 
-def _certified_steps(robot: Robot, R: jax.Array, geom: CableGeometry) -> jax.Array:
-    """(T, m) True where the nearest-branch choice of sample t is provably right."""
-    bound, has_bound = wrap_change_bound(robot, R, geom)
-    return has_bound & (bound < math.pi)
+class StepBound(NamedTuple):
+    """Bounds (T, m) on how far one step can move each cable's angles (see `step_bound`).
+
+    Attributes:
+        wrap_rad: bound on |change of lam phi - beta| (any lam), rad.
+        phi_rad: bound on |change of phi| (the base point's angle seen from the link), rad.
+        exists: the bounds hold (the base point stays outside the cylinder over the step).
+    """
+
+    wrap_rad: jax.Array
+    phi_rad: jax.Array
+    exists: jax.Array
 
 
-def wrap_change_bound(robot: Robot, R: jax.Array, geom: CableGeometry):
-    """Upper bound (T, m) on |change of a wrap angle| from sample t-1 to t, and where it exists.
+class Certificate(NamedTuple):
+    """Where the branch choice of sample t is provably right, (T, m) each.
+
+    Attributes:
+        wrapped: for a cable wrapped at t - 1 (the nearest branch of its wrap angle is right).
+        free: for a cable free at t - 1 (the nearest lift of phi is right).
+    """
+
+    wrapped: jax.Array
+    free: jax.Array
+
+
+def _certify(robot: Robot, R: jax.Array, geom: CableGeometry) -> Certificate:
+    """Both certificates of every step: a bound below pi on the relevant angle's change."""
+    b = step_bound(robot, R, geom)
+    return Certificate(b.exists & (b.wrap_rad < math.pi), b.exists & (b.phi_rad < math.pi))
+
+
+def step_bound(robot: Robot, R: jax.Array, geom: CableGeometry) -> StepBound:
+    """Upper bounds (T, m) on how much each cable's angles can change from sample t-1 to t.
 
     Between R[t-1] and R[t] the link turns by theta about a link-frame axis k (the shortest
     rotation). With p = (x, y, z) the base point in {O_i} and omega = theta k,
@@ -78,9 +104,11 @@ def wrap_change_bound(robot: Robot, R: jax.Array, geom: CableGeometry):
     |d phi| <= theta |k_z| + theta |k_perp| Z / rho_lo, |d beta| <= a theta |k_perp| Z /
     (rho_lo t_lo), with Z = |P| + |h| >= |z|, rho_lo = min(rho[t-1], rho[t]) - theta |k_perp| Z
     and t_lo = sqrt(rho_lo^2 - a^2). The wrap angle lam phi - beta + 2 pi k changes by less
-    than the sum, and the branch nearest the previous angle is the true one when that bound
-    is below pi. Where rho_lo <= a there is no bound and the step is not certified. Sample 0
-    (evaluated from the given state) is always certified.
+    than the sum. A wrapped cable's nearest branch is the true one when the wrap bound is
+    below pi; a free cable's nearest lift of phi is the true one when the phi bound is (its
+    entry direction and angle follow from the lifted phi). Where rho_lo <= a there is no bound
+    and the step is not certified. Sample 0 (evaluated from the given state at R[0]) has a
+    zero step.
     """
     tr = jnp.einsum("tij,tij->t", R[:-1], R[1:])  # trace(R[t-1]^T R[t])
     c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
@@ -98,18 +126,22 @@ def wrap_change_bound(robot: Robot, R: jax.Array, geom: CableGeometry):
     a = robot.a
     rho = jnp.where(geom.outside, geom.rho, a)
     rho_lo = jnp.minimum(jnp.concatenate([rho[:1], rho[:-1]]), rho) - tilt * Z
-    has_bound = rho_lo > a
-    r = jnp.where(has_bound, rho_lo, 2.0 * a)
-    bound = turn + tilt * Z * (1.0 / r + a / (r * jnp.sqrt(r * r - a * a)))
-    return bound, has_bound
+    exists = rho_lo > a
+    r = jnp.where(exists, rho_lo, 2.0 * a)
+    phi_rad = turn + tilt * Z / r
+    wrap_rad = phi_rad + tilt * Z * a / (r * jnp.sqrt(r * r - a * a))
+    return StepBound(wrap_rad, phi_rad, exists)
 
 
-def _transition_scan(state0: WrapState, phi, beta, outside, certified, max_step_rad: float):
+def _transition_scan(state0: WrapState, phi, beta, outside, cert: Certificate, max_step_rad):
     """Runs the discrete recurrence over samples; returns (final state, per-sample states)."""
+    # phi at the previous sample (sample 0: the state is given at this pose, a zero step).
+    phi_prev = jnp.concatenate([phi[:1], phi[:-1]])
 
     def body(s: WrapState, xs):
-        phi_t, beta_t, out_t, cert_t = xs
-        tr = wrap_transition(s.lam, s.w, phi_t, beta_t, max_step_rad)
+        phi_t, phi_prev_t, beta_t, out_t, cert_wrapped_t, cert_free_t = xs
+        tr = wrap_transition(s.lam, s.w, phi_t, beta_t, max_step_rad, phi_prev=phi_prev_t)
+        cert_t = jnp.where(s.lam != 0, cert_wrapped_t, cert_free_t)
         # Where the base point is inside the cylinder the state is held and marked lost.
         lam = jnp.where(out_t, tr.lam, s.lam)
         w = jnp.where(out_t, tr.w, s.w)
@@ -118,7 +150,8 @@ def _transition_scan(state0: WrapState, phi, beta, outside, certified, max_step_
         new = WrapState(lam, n, w.astype(s.w.dtype), ok)
         return new, new
 
-    return jax.lax.scan(body, state0, (phi, beta, outside, certified))
+    xs = (phi, phi_prev, beta, outside, cert.wrapped, cert.free)
+    return jax.lax.scan(body, state0, xs)
 
 
 def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
@@ -170,9 +203,10 @@ def rollout(
     shortest rotation (outputs are still given at the samples). Any step whose wrap angle
     changes by more than `max_step_rad` is flagged: `valid` becomes False for that cable from
     there on (never silent aliasing), and so is any step for which the branch choice cannot be
-    certified: from the step's rotation (angle and axis) and the geometry at both ends a bound
-    on the change of the wrap angle is computed (see `_certified_steps`); above pi the nearest
-    branch might be the wrong one. Works under `jit` and `vmap`.
+    certified: from the step's rotation (angle and axis) and the geometry at both ends bounds
+    on the change of the wrap angle and of phi are computed (see `step_bound`); above pi the
+    nearest branch (wrapped cables) or the nearest lift of phi (free cables, which decides the
+    direction and depth of an entry) might be the wrong one. Works under `jit` and `vmap`.
 
     Args:
         robot: the robot.
@@ -195,13 +229,13 @@ def rollout(
     else:
         R_fine = interpolate_rotations(jax.lax.stop_gradient(R), substeps)
         g_fine = cable_geometries(robot_ng, R_fine)
-    certified = _certified_steps(robot_ng, R_fine, g_fine)
+    cert = _certify(robot_ng, R_fine, g_fine)
     state_T, states = _transition_scan(
         jax.lax.stop_gradient(state0),
         g_fine.phi,
         g_fine.beta,
         g_fine.outside,
-        certified,
+        cert,
         max_step_rad,
     )
     if substeps > 1:

@@ -17,6 +17,7 @@ revolution count, which changes exactly when the leave point crosses the `+x_i` 
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -56,15 +57,28 @@ def wrap_transition(
     phi: jax.Array,
     beta: jax.Array,
     max_step_rad: float,
+    phi_prev: jax.Array | None = None,
 ) -> Transition:
     """Discrete wrap-state update of one cable between two close samples.
 
-    Rules (model.md section 3, paper sections 4.2 and 5):
-    * wrapped (`lam != 0`): continue on the branch nearest `w_prev`; if that branch has
-      `w < 0` the leave point has passed the attachment point and the cable becomes free;
-    * free (`lam == 0`, or just released): the straight cable is valid while
-      `-beta <= phi <= beta`; past `+beta` it starts to wrap with `lam = +1`, past `-beta`
-      with `lam = -1`, from `w = 0`.
+    The whole state of a cable is one continuous angle: the base point's angle `phi_c` seen
+    from the attachment point, counted without wrapping since the cable was straight. The
+    cable is free while `-beta <= phi_c <= beta`, wrapped with `lam = +1`, `w = phi_c - beta`
+    past `+beta` and with `lam = -1`, `w = -phi_c - beta` past `-beta` (model.md section 3,
+    paper sections 4.2 and 5: entries, releases and revolutions are all crossings of this one
+    angle). The update lifts the new sample's `phi` (known modulo 2 pi) to the branch nearest
+    the previous state:
+
+    * wrapped (`lam != 0`): `phi_c = lam (w + beta)` on the branch of `w` nearest `w_prev`;
+      where that `w < 0` the leave point has passed the attachment point and the cable is
+      released (and may enter the other direction in the same step);
+    * free: `phi_c = phi_prev + d`, `d` the change of phi from `phi_prev` taken in
+      `(-pi, pi]`. Without `phi_prev` (a state given at this very pose) `phi_c = phi`.
+
+    Both lifts are the true ones when the true change of the wrap angle (wrapped) or of phi
+    (free) over the step is below pi: the rollout certifies that separately (`StepBound`).
+    Any change of the wrap angle above `max_step_rad`, or an entry deeper than it, is flagged
+    as `ambiguous` (a heuristic second layer).
 
     Args:
         lam_prev: previous direction (int).
@@ -73,6 +87,8 @@ def wrap_transition(
         beta: tangent half-angle, rad.
         max_step_rad: largest change of the wrap angle between samples accepted as
             unambiguous.
+        phi_prev: phi at the previous sample, rad, in (-pi, pi] (None: the state is at this
+            pose).
 
     Returns:
         The new `Transition`.
@@ -85,10 +101,16 @@ def wrap_transition(
     stays = wrapped_prev & (w_cont >= 0)
     jump_ambiguous = wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad)
 
-    enter_pos = phi > beta
-    enter_neg = phi < -beta
+    if phi_prev is None:
+        phi_free = phi
+    else:
+        phi_free = phi_prev + jnp.remainder(phi - phi_prev + math.pi, TWO_PI) - math.pi
+    # A cable released in this step continues from its wrapped branch: phi_c = lam (w + beta).
+    phi_c = jnp.where(wrapped_prev, lam_f * (w_cont + beta), phi_free)
+    enter_pos = phi_c > beta
+    enter_neg = phi_c < -beta
     lam_free = jnp.where(enter_pos, 1, jnp.where(enter_neg, -1, 0)).astype(jnp.int32)
-    w_free = jnp.where(enter_pos, phi - beta, jnp.where(enter_neg, -phi - beta, 0.0))
+    w_free = jnp.where(enter_pos, phi_c - beta, jnp.where(enter_neg, -phi_c - beta, 0.0))
     entry_ambiguous = (~stays) & (lam_free != 0) & (w_free > max_step_rad)
 
     lam = jnp.where(stays, lam_prev, lam_free).astype(jnp.int32)

@@ -1,19 +1,338 @@
-"""The cylinder wrap kernel (work in progress: signatures only)."""
+"""The cylinder wrap kernel: one segment p0 -> infinite cylinder -> p1 (issue 9).
+
+Frame: the cylinder's local frame, axis = local z, centre on the axis at the origin; `radius` > 0.
+Everything is elementwise over any batch shape and written per component (no stacked 3-vectors
+inside), so a batch fuses into one elementwise loop; float32 and float64.
+
+Geometry (the one MuJoCo uses, `mju_wrap` for mjWRAP_CYLINDER). In the cross-section (xy) a
+point at polar angle theta and distance rho >= r from the axis has its two tangent points at
+``theta +- gamma``, ``gamma = acos(r / rho)``, at straight (xy) distance ``t = sqrt(rho^2 - r^2)``.
+For the side ``s`` (+1: the path turns positively about +z, -1: negatively), with
+``Delta = angle(p1_xy) - angle(p0_xy)`` in (-pi, pi]:
+
+* first tangent point ``T0`` at angle ``theta0 + s gamma0``, second ``T1`` at ``theta1 - s gamma1``;
+* the xy arc angle is ``alpha = s Delta - gamma0 - gamma1 + 2 pi k`` for an integer ``k``
+  (``alpha >= 0``; MuJoCo's memoryless path has ``0 <= alpha < 2 pi``; a carried state may have
+  ``turns = floor(alpha / 2 pi) > 0``);
+* the path is a straight line, a helix and a straight line that unroll to one straight line:
+  ``length = sqrt(L_xy^2 + dz^2)`` with ``L_xy = t0 + r alpha + t1`` and ``dz = z1 - z0``; the
+  tangent points' heights split dz in proportion to the xy lengths (``z_T0 = z0 + dz t0 / L_xy``,
+  ``z_T1 = z0 + dz (t0 + r alpha) / L_xy``).
+
+The 2D circle pieces (`circle_geometry`, `circle_choice`) are shared with the sphere kernel,
+which solves the same circle problem in the plane of the great circle.
+"""
 
 from __future__ import annotations
 
-from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
+from typing import NamedTuple
 
-__all__ = ["memoryless_state", "transition", "path"]
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
+from wrapjax._src.numerics import TWO_PI, safe_norm_components
+
+__all__ = [
+    "memoryless_state",
+    "transition",
+    "path",
+    "CircleGeometry",
+    "circle_geometry",
+    "circle_choice",
+    "check_sidesite",
+]
+
+# MuJoCo's mjMINVAL: below it MuJoCo treats a length or a squared length as zero.
+MJ_MINVAL = 1e-15
+
+
+def _eps(dtype) -> float:
+    return float(jnp.finfo(dtype).eps)
+
+
+def _safe_sqrt(x: jax.Array) -> jax.Array:
+    """sqrt(max(x, 0)) with a finite (zero) gradient at x <= 0 (double-where guard)."""
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
+def _safe_atan2(y: jax.Array, x: jax.Array) -> jax.Array:
+    """atan2(y, x) with finite gradients at (0, 0) (value 0 there)."""
+    zero = (x == 0) & (y == 0)
+    return jnp.where(zero, 0.0, jnp.arctan2(y, jnp.where(zero, 1.0, x)))
+
+
+class CircleGeometry(NamedTuple):
+    """The 2D circle problem of two points (x0, y0), (x1, y1) and a circle of radius r at 0.
+
+    Attributes (all of the points' batch shape):
+        rho0sq, rho1sq: squared distances from the centre.
+        t0, t1: straight distances to the tangent points, sqrt(rho^2 - r^2) (0 inside).
+        gamma0, gamma1: tangent half-angles acos(r / rho), rad (0 inside).
+        delta: angle from p0 to p1 about the centre, rad, in (-pi, pi].
+        outside: both points outside the circle or on it (rho >= r), and r > 0.
+    """
+
+    rho0sq: jax.Array
+    rho1sq: jax.Array
+    t0: jax.Array
+    t1: jax.Array
+    gamma0: jax.Array
+    gamma1: jax.Array
+    delta: jax.Array
+    outside: jax.Array
+
+
+def circle_geometry(x0, y0, x1, y1, r) -> CircleGeometry:
+    """The `CircleGeometry` of two 2D points (components, any one batch shape) and radius r."""
+    rsq = r * r
+    rho0sq = x0 * x0 + y0 * y0
+    rho1sq = x1 * x1 + y1 * y1
+    outside = (rho0sq >= rsq) & (rho1sq >= rsq) & (r > 0)
+    t0 = _safe_sqrt(rho0sq - rsq)
+    t1 = _safe_sqrt(rho1sq - rsq)
+    r_s = jnp.where(r > 0, r, 1.0)
+    gamma0 = _safe_atan2(t0, r_s)
+    gamma1 = _safe_atan2(t1, r_s)
+    delta = _safe_atan2(x0 * y1 - y0 * x1, x0 * x1 + y0 * y1)
+    return CircleGeometry(rho0sq, rho1sq, t0, t1, gamma0, gamma1, delta, outside)
+
+
+def circle_choice(x0, y0, x1, y1, r, g: CircleGeometry, side_xy=None):
+    """MuJoCo 4's memoryless choice in the 2D circle problem: (side, wraps).
+
+    Without a sidesite, the segment wraps when the straight segment cuts the circle (its
+    point nearest the centre is inside the circle), on the shorter side ``s = sign(delta)``.
+    With a sidesite at 2D point ``side_xy = (sx, sy)``, the side is the way round that the
+    polyline p0 -> sidesite -> p1 turns about the centre (the sign of the sum of its two turning
+    angles, each in (-pi, pi]); the segment wraps when it cuts the circle or when that side is
+    not the straight segment's own side ``sign(delta)`` (MuJoCo 4.0.1 measured: the rule
+    reproduces its side and its wrap/no-wrap decision on every one of the test cases, see
+    tests/test_kernel_cylinder.py). MuJoCo also never wraps when a point is within
+    ``MJ_MINVAL`` of the centre or the two points are within ``sqrt(MJ_MINVAL)`` in the plane.
+
+    Returns:
+        ``(side, wraps)``: int32 side in {-1, +1} (meaningful where ``wraps``), bool wraps.
+    """
+    dx = x1 - x0
+    dy = y1 - y0
+    dd = dx * dx + dy * dy
+    dd_s = jnp.where(dd > 0, dd, 1.0)
+    a = jnp.clip(-(dx * x0 + dy * y0) / dd_s, 0.0, 1.0)
+    cx = x0 + a * dx
+    cy = y0 + a * dy
+    cuts = (cx * cx + cy * cy) <= r * r
+    s_short = jnp.where(g.delta >= 0, 1, -1)
+    fine = g.outside & (dd >= MJ_MINVAL) & (r >= MJ_MINVAL)
+    if side_xy is None:
+        return s_short.astype(jnp.int32), fine & cuts
+    sx, sy = side_xy
+    turn = _safe_atan2(x0 * sy - y0 * sx, x0 * sx + y0 * sy) + _safe_atan2(
+        sx * y1 - sy * x1, sx * x1 + sy * y1
+    )
+    s_side = jnp.where(turn >= 0, 1, -1)
+    forced = (turn * g.delta) < 0
+    return s_side.astype(jnp.int32), fine & (cuts | forced)
+
+
+def check_sidesite(sidesite, radius, name: str = "sidesite") -> None:
+    """Refuse a sidesite inside the surface (MuJoCo's "inside wrapping", not supported).
+
+    Raises ValueError for concrete inputs with ``|sidesite| < radius`` (MuJoCo's test: the 3D
+    distance from the centre, also for a cylinder); does nothing for traced inputs (the kernels
+    then flag ``ok = False``).
+    """
+    if (
+        sidesite is None
+        or isinstance(sidesite, jax.core.Tracer)
+        or isinstance(radius, jax.core.Tracer)
+    ):
+        return
+    s = np.asarray(sidesite, dtype=float)
+    r = np.asarray(radius, dtype=float)
+    inside = np.linalg.norm(s, axis=-1) < r
+    if np.any(inside):
+        raise ValueError(
+            f"{name}: {int(np.sum(inside))} sidesite(s) inside the wrap surface (|sidesite| < "
+            "radius): MuJoCo's inside wrapping is not supported; move the sidesite outside"
+        )
+
+
+def _split(p):
+    p = jnp.asarray(p)
+    return p[..., 0], p[..., 1], p[..., 2]
+
+
+def _sidesite_inside(sidesite, r):
+    sx, sy, sz = _split(sidesite)
+    return (sx * sx + sy * sy + sz * sz) < r * r
 
 
 def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
-    raise NotImplementedError
+    """MuJoCo's own (memoryless) wrap state of the segment p0 -> cylinder -> p1.
+
+    Args:
+        p0, p1: (..., 3) points in the cylinder frame.
+        radius: (...,) or scalar cylinder radius.
+        sidesite: optional (..., 3) sidesite in the cylinder frame (only its xy direction
+            matters); inside the surface it is refused (ValueError for concrete input,
+            ``ok = False`` under tracing).
+
+    Returns:
+        `WrapSegmentState`: side by `circle_choice`, ``turns = 0``, ``angle`` in [0, 2 pi),
+        ``ok`` False where a point is inside the cylinder or the sidesite is.
+    """
+    check_sidesite(sidesite, radius)
+    p0 = jax.lax.stop_gradient(jnp.asarray(p0))
+    p1 = jax.lax.stop_gradient(jnp.asarray(p1))
+    x0, y0, _ = _split(p0)
+    x1, y1, _ = _split(p1)
+    r = jax.lax.stop_gradient(jnp.asarray(radius, x0.dtype))
+    g = circle_geometry(x0, y0, x1, y1, r)
+    ok = g.outside
+    if sidesite is None:
+        side, wraps = circle_choice(x0, y0, x1, y1, r, g)
+    else:
+        sidesite = jax.lax.stop_gradient(jnp.asarray(sidesite, x0.dtype))
+        sx, sy, _ = _split(sidesite)
+        side, wraps = circle_choice(x0, y0, x1, y1, r, g, (sx, sy))
+        ok = ok & ~_sidesite_inside(sidesite, r)
+    raw = side.astype(x0.dtype) * g.delta - g.gamma0 - g.gamma1
+    angle = jnp.where(wraps, jnp.mod(raw, TWO_PI), 0.0)
+    side = jnp.where(wraps, side, 0).astype(jnp.int32)
+    shape = jnp.broadcast_shapes(side.shape, angle.shape, ok.shape)
+    return WrapSegmentState(
+        jnp.broadcast_to(side, shape),
+        jnp.zeros(shape, jnp.int32),
+        jnp.broadcast_to(angle, shape),
+        jnp.broadcast_to(ok, shape),
+    )
 
 
-def transition(prev, p0, p1, radius, max_step_rad) -> SegmentTransition:
-    raise NotImplementedError
+def transition(prev: WrapSegmentState, p0, p1, radius, max_step_rad, sidesite=None):
+    """Continuity update of the cylinder wrap state from the previous sample.
+
+    Rules (the link kernel's `wrap_transition`, on the cross-section circle):
+
+    * wrapped (``prev.side != 0``): stay on the same side, on the branch ``k`` whose angle
+      ``alpha = s Delta - gamma0 - gamma1 + 2 pi k`` is nearest ``prev.angle`` (so the wrap goes
+      past 2 pi, ``turns`` counting revolutions); where that angle is negative the tangent
+      points have met and passed: the segment is straight again;
+    * straight (or just released): it starts to wrap when the straight segment cuts the circle,
+      ``|Delta| > gamma0 + gamma1``, on the side ``sign(Delta)`` it touches, from
+      ``alpha = |Delta| - gamma0 - gamma1``.
+
+    The sidesite is not needed: it only picks MuJoCo's side in `memoryless_state` (the initial
+    state); the argument is accepted for a signature shared with the sphere kernel and ignored.
+
+    Args:
+        prev: the previous `WrapSegmentState`.
+        p0, p1: (..., 3) points in the cylinder frame.
+        radius: (...,) or scalar radius.
+        max_step_rad: largest change of the wrap angle between samples accepted as unambiguous.
+        sidesite: ignored (see above).
+
+    Returns:
+        `SegmentTransition` ``(state, ambiguous)``: ambiguous where the wrap angle moved by more
+        than ``max_step_rad``, a wrap was entered at an angle above it, or a point is inside the
+        cylinder (then the previous state is kept); ``state.ok = prev.ok & ~ambiguous``.
+    """
+    del sidesite
+    p0 = jax.lax.stop_gradient(jnp.asarray(p0))
+    p1 = jax.lax.stop_gradient(jnp.asarray(p1))
+    x0, y0, _ = _split(p0)
+    x1, y1, _ = _split(p1)
+    dtype = x0.dtype
+    r = jax.lax.stop_gradient(jnp.asarray(radius, dtype))
+    g = circle_geometry(x0, y0, x1, y1, r)
+    big_g = g.gamma0 + g.gamma1
+    angle_prev = prev.angle.astype(dtype)
+
+    s_prev = prev.side.astype(dtype)
+    raw = s_prev * g.delta - big_g
+    k = jnp.round((angle_prev - raw) / TWO_PI)
+    a_cont = raw + TWO_PI * k
+    wrapped_prev = prev.side != 0
+    stays = wrapped_prev & (a_cont >= 0)
+    jump_ambiguous = wrapped_prev & (jnp.abs(a_cont - angle_prev) > max_step_rad)
+
+    a_free = jnp.abs(g.delta) - big_g
+    enters = a_free > 0
+    s_free = jnp.where(enters, jnp.where(g.delta >= 0, 1, -1), 0)
+    entry_ambiguous = (~stays) & enters & (a_free > max_step_rad)
+
+    side = jnp.where(stays, prev.side, s_free).astype(jnp.int32)
+    angle = jnp.where(stays, a_cont, jnp.where(enters, a_free, 0.0))
+    invalid = ~g.outside
+    side = jnp.where(invalid, prev.side, side).astype(jnp.int32)
+    angle = jnp.where(invalid, angle_prev, angle)
+    turns = jnp.floor(angle / TWO_PI).astype(jnp.int32)
+    ambiguous = jump_ambiguous | entry_ambiguous | invalid
+    return SegmentTransition(WrapSegmentState(side, turns, angle, prev.ok & ~ambiguous), ambiguous)
 
 
-def path(p0, p1, radius, state) -> WrapSegmentPath:
-    raise NotImplementedError
+def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
+    """Differentiable path of the segment p0 -> cylinder -> p1 for a chosen discrete state.
+
+    The branch ``k`` is recovered from the gradient-free ``state.angle`` (stop_gradient), so the
+    returned angle ``alpha = s Delta - gamma0 - gamma1 + 2 pi k`` and the length carry the
+    gradient of the smooth branch. Finite values and gradients everywhere (double-where guards);
+    a point exactly on the surface is the limit case (its tangent point is the point itself).
+
+    Args:
+        p0, p1: (..., 3) points in the cylinder frame.
+        radius: (...,) or scalar radius.
+        state: the `WrapSegmentState` (from `memoryless_state` or `transition`).
+
+    Returns:
+        `WrapSegmentPath`; ``valid`` is False where a point is inside the cylinder or a wrapped
+        state has a negative angle on this geometry.
+    """
+    p0 = jnp.asarray(p0)
+    p1 = jnp.asarray(p1, p0.dtype)
+    x0, y0, z0 = _split(p0)
+    x1, y1, z1 = _split(p1)
+    dtype = x0.dtype
+    r = jnp.asarray(radius, dtype)
+    g = circle_geometry(x0, y0, x1, y1, r)
+    wrapped = state.side != 0
+    s = state.side.astype(dtype)
+    raw = s * g.delta - g.gamma0 - g.gamma1
+    k = jax.lax.stop_gradient(jnp.round((state.angle.astype(dtype) - raw) / TWO_PI))
+    alpha = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
+
+    dz = z1 - z0
+    l_xy = g.t0 + g.t1 + r * alpha
+    len_wrapped = safe_norm_components(l_xy, dz)
+    len_free = safe_norm_components(x1 - x0, y1 - y0, dz)
+    length = jnp.where(wrapped, len_wrapped, len_free)
+
+    # Tangent points, algebraic in the geometry (MuJoCo's formula): T0 = (r / rho0^2) (r p0 +
+    # s t0 perp(p0)), T1 = (r / rho1^2) (r p1 - s t1 perp(p1)), perp(x, y) = (-y, x).
+    ok0 = g.rho0sq > 0
+    ok1 = g.rho1sq > 0
+    c0 = r / jnp.where(ok0, g.rho0sq, 1.0)
+    c1 = r / jnp.where(ok1, g.rho1sq, 1.0)
+    t0x = c0 * (r * x0 - s * g.t0 * y0)
+    t0y = c0 * (r * y0 + s * g.t0 * x0)
+    t1x = c1 * (r * x1 + s * g.t1 * y1)
+    t1y = c1 * (r * y1 - s * g.t1 * x1)
+    has_l = l_xy > 0
+    l_s = jnp.where(has_l, l_xy, 1.0)
+    f0 = jnp.where(has_l, g.t0 / l_s, 0.0)
+    f1 = jnp.where(has_l, (g.t0 + r * alpha) / l_s, 1.0)
+    t0z = z0 + dz * f0
+    t1z = z0 + dz * f1
+    tangent0 = jnp.stack(
+        [jnp.where(wrapped, t0x, x1), jnp.where(wrapped, t0y, y1), jnp.where(wrapped, t0z, z1)],
+        axis=-1,
+    )
+    tangent1 = jnp.stack(
+        [jnp.where(wrapped, t1x, x0), jnp.where(wrapped, t1y, y0), jnp.where(wrapped, t1z, z0)],
+        axis=-1,
+    )
+    tol = 64.0 * _eps(dtype)
+    valid = g.outside & (~wrapped | (alpha >= -tol))
+    return WrapSegmentPath(length, tangent0, tangent1, alpha, valid)

@@ -131,3 +131,31 @@ def test_coarse_rollout_valid_means_equal_to_fine():
     # The test has teeth: many coarse steps are compared, and some are (rightly) flagged.
     assert compared > 200
     assert flagged > 20
+
+
+def test_release_and_entry_the_other_way_in_one_step():
+    """Audit of the wrapped -> free -> wrapped(-) transition within one certified step.
+
+    One cable, rho = 2a (beta = 60 deg), seen from the attachment at phi = +70 deg at R = I:
+    wrapped lam = +1, w = 10 deg. A turn of the link by +170 deg about its axis moves phi to
+    70 - 170 = -100 deg continuously: the wrap unwinds (released at phi = +60) and the cable
+    wraps the other way past -60: lam = -1, w = 40 deg. The bound is the turn itself (170 deg
+    < 180), so the step is certified; max_step_rad is lifted to isolate the certificate
+    (with the default pi / 2 the 30 deg jump in w is accepted too, the 179 deg one below not)."""
+    from tests._cases import one_cable
+
+    robot = one_cable(math.radians(70.0), rho=2.0, z=3.0, a=1.0)
+    s0 = wj.initial_state(robot, np.eye(3), lam=[1], n=[0])
+    assert float(s0.w[0]) == pytest.approx(math.radians(10.0), abs=1e-12)
+    R = np.stack([np.eye(3), np.asarray(wj.rot_z(math.radians(170.0)))])
+    _, out = wj.rollout(robot, R, s0, max_step_rad=math.inf)
+    assert bool(out.valid[1, 0])
+    assert int(out.lam[1, 0]) == -1
+    assert float(out.wrap_angle[1, 0]) == pytest.approx(math.radians(40.0), abs=1e-12)
+    # Rz(181 deg) is reached by the shortest rotation, -179 deg: phi = 70 + 179 = 249 deg,
+    # still lam = +1 with w = 189 deg (the rollout's path between samples is the geodesic).
+    R2 = np.stack([np.eye(3), np.asarray(wj.rot_z(math.radians(181.0)))])
+    _, out2 = wj.rollout(robot, R2, s0, max_step_rad=math.inf)
+    assert bool(out2.valid[1, 0])
+    assert int(out2.lam[1, 0]) == 1
+    assert float(out2.wrap_angle[1, 0]) == pytest.approx(math.radians(189.0), abs=1e-12)

@@ -140,8 +140,8 @@ def test_release_and_entry_the_other_way_in_one_step():
     wrapped lam = +1, w = 10 deg. A turn of the link by +170 deg about its axis moves phi to
     70 - 170 = -100 deg continuously: the wrap unwinds (released at phi = +60) and the cable
     wraps the other way past -60: lam = -1, w = 40 deg. The bound is the turn itself (170 deg
-    < 180), so the step is certified; max_step_rad is lifted to isolate the certificate
-    (with the default pi / 2 the 30 deg jump in w is accepted too, the 179 deg one below not)."""
+    < 180), so the step is certified; max_step_rad (the heuristic layer, which would flag this
+    170 deg change) is lifted to isolate the certificate."""
     from tests._cases import one_cable
 
     robot = one_cable(math.radians(70.0), rho=2.0, z=3.0, a=1.0)

@@ -27,17 +27,17 @@ def _robot(**kw):
         (dict(a=[1.0, 2.0]), r"Robot\.a: expected a scalar"),
         (dict(a=0.0), r"Robot\.a: the cylinder radius must be > 0"),
         (dict(a=-1.0), r"Robot\.a: the cylinder radius must be > 0"),
-        (dict(h=np.array([1.0, np.nan, 1, 1])), r"Robot\.h: non-finite value at index \[1\]"),
+        (dict(h=np.array([1.0, np.nan, 1, 1])), r"Robot\.h: non-finite value \(cable 2\)"),
         (dict(P=np.where(np.eye(4, 3) > 0, np.inf, P4)), r"Robot\.P: non-finite"),
         (
             dict(P=np.vstack([P4[:3], [[0.5, 0, 3.0]]]), a=4.0),
-            r"Robot\.P\[3\]: base point is inside or on the cylinder",
+            r"Robot\.P \(cable 4\): base point is inside or on the cylinder",
         ),
         (
             dict(P=np.vstack([P4[:3], [[0.0, 1.0, 0.0]]])),
-            r"Robot\.P\[3\]: base point is inside or on the cylinder",
+            r"Robot\.P \(cable 4\): base point is inside or on the cylinder",
         ),
-        (dict(L=5.0), r"Robot\.h\[0\]: attachment height 10 is outside the link"),
+        (dict(L=5.0), r"Robot\.h \(cable 1\): attachment height 10 is outside the link"),
         (dict(L=-1.0), r"Robot\.L: expected a finite scalar link length > 0"),
         (dict(P="abc"), r"Robot\.P: expected numbers"),
     ],
@@ -50,7 +50,7 @@ def test_robot_refuses(kw, match):
 def test_initial_state_refuses_impossible_free_cable():
     robot = _robot()
     # Cable 1 with rA = 0: phi = 0 is free; cable 2 (rA = 0, P on +y): phi = pi/2 > beta.
-    with pytest.raises(ValueError, match=r"lam\[1\] = 0 is impossible at R0.*use lam = 1"):
+    with pytest.raises(ValueError, match=r"cable 2: lam = 0 is impossible at R0.*use lam = 1"):
         wj.initial_state(robot, np.eye(3), [0, 0, 0, 0])
 
 
@@ -59,7 +59,7 @@ def test_initial_state_refuses_base_point_inside_at_R0():
     # Point the link axis at P_1 = (39, 0, 0): rotate +90 deg about y.
     c, s = math.cos(math.pi / 2), math.sin(math.pi / 2)
     R0 = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    with pytest.raises(ValueError, match=r"P\[0\]: base point is inside or on the cylinder at R0"):
+    with pytest.raises(ValueError, match=r"cable 1: base point P is inside or on the cylinder"):
         wj.initial_state(robot, R0, [1, 1, 1, 1])
 
 
@@ -67,12 +67,13 @@ def test_initial_state_refuses_base_point_inside_at_R0():
     "kw, match",
     [
         (dict(lam=[1, 1, 1]), r"lam: expected shape \(4,\)"),
-        (dict(lam=[2, 0, 0, 0]), r"lam: values must be -1, 0 or \+1"),
-        (dict(lam=[1, 1, 1, 1], n=[0, -1, 0, 0]), r"n: expected \(4,\) integers >= 0"),
-        (dict(lam=[0, 1, 1, 1], n=[1, 0, 0, 0]), r"n\[0\]: must be 0 for a free cable"),
+        (dict(lam=[2, 0, 0, 0]), r"cable 1: lam must be -1, 0 or \+1, got 2"),
+        (dict(lam=[1, 1, 1, 1], n=[0, -1, 0, 0]), r"cable 2: n must be an integer >= 0"),
+        (dict(lam=[1, 1, 1, 1], n=[0, 0.5, 0, 0]), r"cable 2: n must be an integer >= 0"),
+        (dict(lam=[0, 1, 1, 1], n=[1, 0, 0, 0]), r"cable 1: n must be 0 for a free cable"),
         (
             dict(lam=[1, 1, 1, 1], wrap_angle=[0.1, 1, 1, 1]),
-            r"wrap_angle\[0\] = 0.1 rad does not fit the geometry",
+            r"cable 1: wrap_angle = 0.1 rad does not fit the geometry",
         ),
         (dict(lam=[1, 1, 1, 1], n=[0, 0, 0, 0], wrap_angle=[1, 1, 1, 1]), "not both"),
     ],
@@ -143,8 +144,8 @@ def test_toml_load_and_round_trip(tmp_path):
     "text, match",
     [
         (TOML_OK.replace("name =", "nmae ="), r"\[robot\]: unknown key\(s\) \['nmae'\]"),
-        (TOML_OK.replace("h = 16.2", "hh = 16.2"), r"cable\[1\]: unknown key\(s\) \['hh'\]"),
-        (TOML_OK.replace("h = 14.2\n", ""), r"cable\[0\]: missing key 'h'"),
+        (TOML_OK.replace("h = 16.2", "hh = 16.2"), r"cable 2: unknown key\(s\) \['hh'\]"),
+        (TOML_OK.replace("h = 14.2\n", ""), r"cable 1: missing key 'h'"),
         (TOML_OK.replace("a = 1.0\n", ""), r"\[robot\]: missing key 'a'"),
         (TOML_OK + "\n[extra]\nx = 1\n", r"unknown top-level key\(s\) \['extra'\]"),
         (TOML_OK.replace("rA_deg = 60.0", "rA_deg = 60.0\nrA = 1.0"), "exactly one of 'rA'"),

@@ -70,10 +70,15 @@ def validate_robot_arrays(a: Any, P: Any, rA: Any, h: Any, L: Any = None) -> tup
             raise ValueError(
                 f"Robot.{name}: expected shape ({m},) to match P's {m} cables, got {arr.shape}"
             )
-    for name, arr in (("a", a_), ("P", P_), ("rA", rA_), ("h", h_)):
+    if not np.isfinite(a_):
+        raise ValueError(f"Robot.a: non-finite value {float(a_)}")
+    for name, arr in (("P", P_), ("rA", rA_), ("h", h_)):
         if not np.all(np.isfinite(arr)):
-            bad = np.argwhere(~np.isfinite(arr))
-            raise ValueError(f"Robot.{name}: non-finite value at index {bad[0].tolist()}")
+            bad = np.argwhere(~np.isfinite(arr))[0]
+            where = f"cable {int(bad[0]) + 1}"
+            if arr.ndim == 2:
+                where += f", coordinate {'xyz'[int(bad[1])]}"
+            raise ValueError(f"Robot.{name}: non-finite value ({where})")
     if a_ <= 0:
         raise ValueError(f"Robot.a: the cylinder radius must be > 0, got {float(a_)}")
     dist = np.linalg.norm(P_, axis=1)
@@ -81,7 +86,7 @@ def validate_robot_arrays(a: Any, P: Any, rA: Any, h: Any, L: Any = None) -> tup
     if inside.size:
         i = int(inside[0])
         raise ValueError(
-            f"Robot.P[{i}]: base point is inside or on the cylinder for every pose "
+            f"Robot.P (cable {i + 1}): base point is inside or on the cylinder for every pose "
             f"(|P| = {dist[i]:.6g} <= a = {float(a_):.6g}); it must satisfy rho > a"
         )
     L_ = None
@@ -93,7 +98,8 @@ def validate_robot_arrays(a: Any, P: Any, rA: Any, h: Any, L: Any = None) -> tup
         if out.size:
             i = int(out[0])
             raise ValueError(
-                f"Robot.h[{i}]: attachment height {h_[i]:.6g} is outside the link [0, {float(L_)}]"
+                f"Robot.h (cable {i + 1}): attachment height {h_[i]:.6g} is outside the link "
+                f"[0, {float(L_):g}]"
             )
     return a_, P_, rA_, h_, L_
 

@@ -21,7 +21,7 @@ the same machine load; each run is timed in wall-clock and in process CPU time. 
 during a case's runs above the resident set before them (sampled every 2 ms).
 
 Writes DIR/results.json, DIR/results.md and DIR/throughput.png (default DIR:
-benchmarks/results).
+benchmarks/results; with --smoke a new temporary folder).
 """
 
 from __future__ import annotations
@@ -589,16 +589,31 @@ def write_plot(path, results):
     plt.close(fig)
 
 
+def default_out_dir(smoke: bool) -> Path:
+    """Where results go without --out: the committed folder, or a fresh temporary one for a
+    smoke run (its tiny sizes must never replace the recorded figures)."""
+    if smoke:
+        import tempfile
+
+        return Path(tempfile.mkdtemp(prefix="wrapjax_bench_smoke_"))
+    return HERE / "results"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny sizes, for CI (< 60 s)")
-    ap.add_argument("--out", default=str(HERE / "results"), help="output folder")
+    ap.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: benchmarks/results; with --smoke a new temporary folder,"
+        " so that a smoke run never overwrites the committed results)",
+    )
     ap.add_argument("--repeats", type=int, default=None, help="timed runs per case and size")
     ap.add_argument("--sizes", default=None, help="e.g. 100x1000,1000x100 (default: all)")
     ap.add_argument("--skip", default="", help="comma list among mjx,compile,workspace")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
-    out = Path(args.out)
+    out = default_out_dir(args.smoke) if args.out is None else Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sizes = SMOKE_SIZES if args.smoke else FULL_SIZES
     if args.sizes:

@@ -41,7 +41,7 @@ def paper_example() -> nbformat.NotebookNode:
 
 The 4-cable robot of the paper's section 6: a cylinder of radius `a = 1 cm` on a spherical
 joint at the origin, base points 39 cm out on the world x and y axes, attachment points at
-heights 14.2 to 24.2 cm (`shared/docs/model.md`, section 6). Cables 1 and 3 start
+heights 14.2 to 24.2 cm (`docs/model.md`, section 6). Cables 1 and 3 start
 wrapped almost a full turn (Table 4), cables 2 and 4 start free.
 
 This notebook rolls the robot along **trajectory 1** (`R = Rz(theta_z)`, `theta_z` from 0 to
@@ -79,8 +79,7 @@ for i in range(robot.m):
     print(f"cable {i + 1}: {text or 'no change'}")"""),
         new_markdown_cell("## Cable lengths against `theta_z` (cf. the paper's Fig. 12)"),
         new_code_cell("""\
-fig = plot_lengths(theta, out, title="Paper robot, trajectory 1")
-fig"""),
+fig = plot_lengths(theta, out, title="Paper robot, trajectory 1")"""),
         new_markdown_cell("""\
 ## 3D configuration
 
@@ -88,16 +87,14 @@ At the start (`theta_z = 0`, Table 4) and at the end (`theta_z = 540 deg`). Heli
 wrapped parts, straight lines run from the leave points `B_i` (x) to the base points `P_i`."""),
         new_code_cell("""\
 first = jax.tree_util.tree_map(lambda x: x[0], out)
-fig = plot_configuration(robot, R[0], first, title="theta_z = 0 deg (Table 4)")
-fig"""),
+fig = plot_configuration(robot, R[0], first, title="theta_z = 0 deg (Table 4)")"""),
         new_code_cell("""\
 last = jax.tree_util.tree_map(lambda x: x[-1], out)
-fig = plot_configuration(robot, R[-1], last, title=f"theta_z = {theta[-1]:g} deg")
-fig"""),
+fig = plot_configuration(robot, R[-1], last, title=f"theta_z = {theta[-1]:g} deg")"""),
         new_markdown_cell("""\
 ## The length Jacobian
 
-Row `i` of `d length / d omega` is `-(B_i x u_i)` (envelope theorem, model.md section 4).
+Row `i` of `d length / d omega` is `-(B_i x u_i)` (envelope theorem, `docs/model.md` section 4).
 Autodiff through the closed-form length (with the discrete state held) agrees:"""),
         new_code_cell("""\
 t = 300  # theta_z = 150 deg
@@ -216,13 +213,11 @@ fig.tight_layout()"""),
 # The first target pose (psi = 0), which the paper design does not hold in wrench closure.
 out0 = jax.tree_util.tree_map(lambda x: x[0], design.target_rollout(task.robot, task.target))
 fig = plot_configuration(task.robot, task.target.R[0], out0,
-                         title=f"paper design, psi = 0 (WC: {bool(before[0])})")
-fig"""),
+                         title=f"paper design, psi = 0 (WC: {bool(before[0])})")"""),
         new_code_cell("""\
 out1 = jax.tree_util.tree_map(lambda x: x[0], design.target_rollout(new, task.target))
 fig = plot_configuration(new, task.target.R[0], out1,
-                         title=f"optimised design, psi = 0 (WC: {bool(after[0])})")
-fig"""),
+                         title=f"optimised design, psi = 0 (WC: {bool(after[0])})")"""),
         new_markdown_cell("""\
 ## Save and reload
 
@@ -245,7 +240,7 @@ def workspace_example() -> nbformat.NotebookNode:
 # 02 - Workspace maps and the recovered region
 
 For every pose of an orientation grid, `wrapjax.workspace` decides whether the link is in
-wrench closure (WC) under two models (model.md section 5):
+wrench closure (WC) under two models (`docs/model.md` section 5):
 
 * **conventional**: straight cables only; a pose where any straight cable cuts the link
   (interference) is discarded;
@@ -259,6 +254,9 @@ first tilting, then turning in azimuth (`wrapjax.workspace` docstring), so the m
 one stated family of paths. Mode `"enumerate"` instead tries every wrap branch at each pose
 (an upper bound over histories)."""),
         new_code_cell("""\
+import tempfile
+from pathlib import Path
+
 import jax
 import matplotlib.pyplot as plt
 import numpy as np
@@ -282,7 +280,9 @@ for key, val in res.fractions.items():
 Colour: the wrap-aware closure margin (0 = no closure); black contour: the conventional
 workspace's boundary; hatched: the recovered region."""),
         new_code_cell("""\
-display(Image(filename=str(wj.plot_workspace(res, "workspace_tilt.png"))))"""),
+# The picture goes to a temporary folder: running the notebook leaves no files behind.
+out_dir = Path(tempfile.mkdtemp(prefix="wrapjax_nb02_"))
+display(Image(filename=str(wj.plot_workspace(res, out_dir / "workspace_tilt.png"))))"""),
         new_code_cell("""\
 az, tilt = grid.axes[0], grid.axes[1]
 cat = np.zeros(res.conventional.shape[:2])
@@ -297,8 +297,7 @@ ax.set_xlabel("azimuth (deg)")
 ax.set_ylabel("tilt (deg)")
 ax.set_title("grey: neither, blue: both models, orange: recovered (wrapping only), "
              "red: conventional only", fontsize=9)
-fig.tight_layout()
-fig"""),
+fig.tight_layout()"""),
         new_markdown_cell("""\
 ## Without history: the best wrap branch at every pose
 

@@ -49,3 +49,17 @@ def test_benchmark_smoke(tmp_path):
     assert {c["entry"] for c in doc["compile"]} >= {"step"}
     assert (tmp_path / "results.md").read_text().startswith("# wrapjax benchmarks")
     assert (tmp_path / "throughput.png").stat().st_size > 0
+
+
+def test_smoke_default_output_is_not_the_committed_folder():
+    """A smoke run without --out writes to a temporary folder, never benchmarks/results."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import run as bench_run
+    finally:
+        sys.path.pop(0)
+    committed = (ROOT / "benchmarks" / "results").resolve()
+    smoke_dir = bench_run.default_out_dir(smoke=True)
+    assert smoke_dir.resolve() != committed
+    assert committed not in smoke_dir.resolve().parents
+    assert bench_run.default_out_dir(smoke=False).resolve() == committed

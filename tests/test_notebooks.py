@@ -34,7 +34,8 @@ def test_notebooks_are_generated():
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
-    """Every cell runs without error (in a temporary folder, so outputs land there)."""
+    """Every cell runs without error, shows each figure once, writes nothing to stderr and
+    leaves no files in its working folder (a temporary one here)."""
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(
         nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
@@ -48,3 +49,15 @@ def test_notebook_runs(path, tmp_path):
         if o.get("output_type") == "error"
     ]
     assert not errors
+    for k, c in enumerate(nb.cells):
+        if c.cell_type != "code":
+            continue
+        outs = c.get("outputs", [])
+        # Each figure is shown once (no display_data and execute_result of the same figure).
+        images = [o for o in outs if "image/png" in o.get("data", {})]
+        assert len(images) <= 1, f"{path.name} cell {k} shows {len(images)} images"
+        # Nothing on stderr: no warnings (e.g. tqdm's "IProgress not found"), no stray bars.
+        stderr = [o.get("text", "") for o in outs if o.get("name") == "stderr"]
+        assert not stderr, f"{path.name} cell {k} wrote to stderr: {stderr[0][:200]}"
+    # Running a notebook leaves no files in its working folder.
+    assert not any(tmp_path.iterdir()), sorted(p.name for p in tmp_path.iterdir())

@@ -326,15 +326,32 @@ NOTEBOOKS = {
 }
 
 
-def main() -> None:
-    """Writes every notebook next to this script."""
+def main(argv: list[str] | None = None) -> None:
+    """Writes every notebook next to this script; with --execute, also runs each one (in a
+    temporary folder, with nbclient) and stores its outputs."""
+    import argparse
+    import tempfile
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--execute", action="store_true", help="run and store the outputs")
+    ap.add_argument("names", nargs="*", help="notebooks to write (default: all)")
+    args = ap.parse_args(argv)
     for name, make in NOTEBOOKS.items():
+        if args.names and name not in args.names:
+            continue
         nb = make()
         for k, cell in enumerate(nb.cells):  # stable ids: regenerating gives the same file
             cell["id"] = f"{name[:2]}-{k:02d}"
         nbformat.validate(nb)
+        if args.execute:
+            import nbclient
+
+            with tempfile.TemporaryDirectory() as tmp:
+                nbclient.NotebookClient(
+                    nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": tmp}}
+                ).execute()
         nbformat.write(nb, HERE / name)
-        print(f"wrote {HERE / name}")
+        print(f"wrote {HERE / name}" + (" (executed)" if args.execute else ""))
 
 
 if __name__ == "__main__":

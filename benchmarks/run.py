@@ -15,8 +15,10 @@ of `wrapjax.paper_robot()` from `wrapjax.paper_initial_state()`):
 * workspace: rows of benchmarks/bench_workspace.py's run(sizes, smoke), where present;
 * compile: the compile time of each jitted entry point.
 
-Timed runs are interleaved (round robin over the cases of a size), so that every case sees
-the same machine load; each run is timed in wall-clock and in process CPU time. Compile time
+Timed runs are interleaved (round robin over the cases of a size: wrapjax, peers, wrapjax,
+...), so that every case sees the same machine load, and throughput and ratios are taken from
+each case's best round (these machines are shared and noisy; the CPU model is recorded with the
+results); each run is timed in wall-clock and in process CPU time. Compile time
 (lower + compile) is reported apart from run time. Peak memory is the peak resident set
 during a case's runs above the resident set before them (sampled every 2 ms).
 
@@ -350,7 +352,9 @@ def bench_size(B, T, repeats, smoke, skip, rss):
     for r in rows.values():
         r["wall_s"] = _stats(r.pop("wall"))
         r["cpu_s"] = _stats(r.pop("cpu"))
-        r["cable_poses_per_s"] = r["cable_poses"] / r["wall_s"]["median"]
+        # Best of the interleaved rounds: the least disturbed run of each case on a shared,
+        # noisy machine (every round runs every case once, in the same order).
+        r["cable_poses_per_s"] = r["cable_poses"] / r["wall_s"]["min"]
         r["rss_peak_delta_mb"] = r.pop("rss_peak_delta") / 2**20
         out.append(r)
     return out, check
@@ -466,7 +470,7 @@ def ratios(results):
     for (B, T), cs in by.items():
 
         def t(n, cs=cs):
-            return cs[n]["wall_s"]["median"] if n in cs else None
+            return cs[n]["wall_s"]["min"] if n in cs else None
 
         row = {"B": B, "T": T}
         for wj in ("wrapjax_f32", "wrapjax_f64"):
@@ -501,14 +505,16 @@ def write_markdown(path, doc):
     )
     L.append(
         f"Load average at start / end: {doc['loadavg_start']} / {doc['loadavg_end']}. "
-        f"Repeats: {doc['repeats']}; medians [min - max] of wall-clock time. "
+        f"{doc['repeats']} interleaved rounds (every case once per round, in turn: wrapjax, "
+        "peers, wrapjax, ...); throughput and ratios from the best (min) round, times shown "
+        "as min [median - max] of wall-clock time. "
         f"Command: `{doc['command']}`. Total {doc['total_s']:.0f} s."
     )
     L += [
         "",
         "## Throughput",
         "",
-        "| case | dtype | B x T | run ms (median [min-max]) | cpu ms (median) | "
+        "| case | dtype | B x T | run ms (min [median-max]) | cpu ms (median) | "
         "Mcable-poses/s | compile s | peak MB |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -516,7 +522,7 @@ def write_markdown(path, doc):
         w = r["wall_s"]
         L.append(
             f"| {r['name']} | {r['dtype']} | {r['B']} x {r['T']} | "
-            f"{1e3 * w['median']:.2f} [{1e3 * w['min']:.2f}-{1e3 * w['max']:.2f}] | "
+            f"{1e3 * w['min']:.2f} [{1e3 * w['median']:.2f}-{1e3 * w['max']:.2f}] | "
             f"{1e3 * r['cpu_s']['median']:.2f} | {r['cable_poses_per_s'] / 1e6:.3g} | "
             f"{_fmt(r['compile_s'])} | {_fmt(r['peak_mem_mb'])} |"
         )
@@ -580,7 +586,7 @@ def write_plot(path, results):
     ax.set_xticks(range(len(sizes)), [f"{B} x {T}" for B, T in sizes])
     ax.set_yscale("log")
     ax.set_xlabel("B trajectories x T samples")
-    ax.set_ylabel("cable-poses / s (wall, median)")
+    ax.set_ylabel("cable-poses / s (wall, best of rounds)")
     ax.set_title("wrapjax vs peers, paper robot (4 cables)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
@@ -618,7 +624,7 @@ def main(argv=None):
     sizes = SMOKE_SIZES if args.smoke else FULL_SIZES
     if args.sizes:
         sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
-    repeats = args.repeats or (2 if args.smoke else 7)
+    repeats = args.repeats or (2 if args.smoke else 9)
     skip = {k: f"{k} skipped (--skip)" for k in args.skip.split(",") if k}
     if args.smoke and "mjx" not in skip:
         skip["mjx"] = "mjx skipped in --smoke (its compile alone takes ~10 s)"

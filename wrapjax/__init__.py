@@ -67,6 +67,7 @@ from wrapjax._src.viz.workspace_plots import plot_workspace_slices as plot_works
 from wrapjax._src.workspace.sweep import OrientationGrid as OrientationGrid
 from wrapjax._src.workspace.sweep import WorkspaceResult as WorkspaceResult
 from wrapjax._src.workspace.sweep import euler_grid as euler_grid
+from wrapjax._src.workspace.sweep import load_workspace as load_workspace
 from wrapjax._src.workspace.sweep import tilt_grid as tilt_grid
 from wrapjax._src.workspace.sweep import workspace as workspace
 
@@ -89,6 +90,7 @@ __all__ = [
     "jacobian_closed_form",
     "load_initial",
     "load_robot",
+    "load_workspace",
     "paper_initial_state",
     "paper_robot",
     "paper_trajectory",

@@ -60,7 +60,15 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--t-min", type=float, help="tension lower bound (with --t-max)")
     p.add_argument("--t-max", type=float, help="tension upper bound (enables 'feasible')")
+    p.add_argument(
+        "--memory-budget-mb",
+        type=float,
+        help="enumerate: working memory of one chunk, MiB (default 1024); chunks are cut to fit",
+    )
     p.add_argument("--out", help="write slice maps to this image (e.g. map.png)")
+    p.add_argument(
+        "--save", metavar="FILE", help="save the map (grid, arrays, settings) to FILE (.npz)"
+    )
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -97,6 +105,13 @@ def run(args) -> int:
         raise ValueError("--t-min and --t-max go together")
     if args.t_max is not None:
         bounds = (args.t_min, args.t_max)
+    budget = None
+    if args.memory_budget_mb is not None:
+        if not args.memory_budget_mb > 0:
+            raise ValueError(
+                f"--memory-budget-mb: expected a size > 0, got {args.memory_budget_mb}"
+            )
+        budget = max(1, int(args.memory_budget_mb * 2**20))
     res = workspace(
         robot,
         grid,
@@ -107,8 +122,12 @@ def run(args) -> int:
         max_substep_deg=args.max_substep_deg,
         tension_bounds=bounds,
         progress=not (args.no_progress or args.json),
+        memory_budget_bytes=budget,
     )
+    res = res._replace(settings={**res.settings, "robot_name": name})
     summary = {"robot": name, **res.summary()}
+    if args.save:
+        summary["saved"] = str(res.save(args.save))
     if args.out:
         from wrapjax._src.viz.workspace_plots import plot_workspace_slices
 
@@ -124,4 +143,6 @@ def run(args) -> int:
         )
         if args.out:
             print(f"wrote {summary['out']}")
+        if args.save:
+            print(f"saved {summary['saved']}")
     return 0

@@ -1,0 +1,236 @@
+"""Enumerate mode: the best wrap branch at each pose, in memory-budgeted chunks.
+
+No history: every combination of wrap branches per cable, lam in {0, +1, -1} and n in
+0..n_max (n = 0 when lam = 0), is tried at each pose (`pose_kinematics`); the pose is
+admissible if some combination is, and the best combination (largest closure margin) is
+reported. This is an upper bound over all histories with at most n_max revolutions.
+
+A pose has (2 n_max + 3)^m branch combinations (sum over the k wrapped cables of
+C(m, k) 2^k (n_max + 1)^k), each with its own structure matrix and closure test, so the
+working arrays of a chunk grow as poses x combinations. The chunk size is derived from a
+memory budget (`DEFAULT_MEMORY_BUDGET_BYTES`, 1 GiB, overridable) and a per-combination
+byte count calibrated against XLA's buffer assignment of the compiled chunk
+(`enumerate_plan`; tested); sizes that cannot fit are refused before anything is traced.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wrapjax._src.numerics import TWO_PI
+from wrapjax._src.robot import Robot
+from wrapjax._src.rollout import pose_kinematics
+from wrapjax._src.state import cable_geometries
+from wrapjax._src.statics.structure import (
+    LinkWeight,
+    external_torque,
+    straight_interference,
+    straight_structure_matrix,
+)
+from wrapjax._src.statics.tension import wrench_closure, wrench_feasible
+from wrapjax._src.workspace.evaluate import _Config, _on_link, _run_chunks
+from wrapjax._src.workspace.grids import OrientationGrid, _rot
+
+__all__ = [
+    "DEFAULT_MEMORY_BUDGET_BYTES",
+    "MAX_COMBINATIONS",
+    "EnumeratePlan",
+    "branch_options",
+    "enumerate_plan",
+]
+
+#: Most branch combinations tried at one pose (each is one closure test; 3^7 = 2187 fits,
+#: 3^8 = 6561 does not, so enumerate handles at most 7 cables).
+MAX_COMBINATIONS = 4096
+#: Default budget for the working arrays of one enumerate chunk, bytes (1 GiB).
+DEFAULT_MEMORY_BUDGET_BYTES = 2**30
+
+
+def branch_options(n_max: int) -> tuple:
+    """The per-cable branches ((lam, n), ...): (0, 0), then (+1, k), (-1, k) for k = 0..n_max."""
+    return tuple([(0, 0)] + [(s, k) for k in range(n_max + 1) for s in (1, -1)])
+
+
+def bytes_per_combination(m: int, itemsize: int = 8) -> int:
+    """Working bytes of one (pose, branch combination) in the compiled enumerate chunk.
+
+    Calibrated against XLA's buffer assignment (`compiled.memory_analysis()`: temporaries and
+    outputs) on CPU: 377 bytes for m = 4 (closed-form closure) and 2950, 3570, 4238 bytes for
+    m = 5, 6, 7 (interior-point LP) in float64, half in float32. The estimate, itemsize x
+    (50 for m = 4, else 90 m - 50), is 6-9 % above those.
+    """
+    return int(itemsize) * (50 if m == 4 else 90 * m - 50)
+
+
+class EnumeratePlan(NamedTuple):
+    """How an enumerate sweep is cut.
+
+    Attributes:
+        combinations: branch combinations per pose, (2 n_max + 3)^m.
+        bytes_per_combination: working bytes of one (pose, combination).
+        bytes_per_pose: combinations x bytes_per_combination.
+        chunk: poses per compiled chunk (a multiple of the devices).
+        budget_bytes: the memory budget the chunk was sized for.
+    """
+
+    combinations: int
+    bytes_per_combination: int
+    bytes_per_pose: int
+    chunk: int
+    budget_bytes: int
+
+
+def _largest_n_max(m: int) -> int:
+    """The largest n_max with (2 n_max + 3)^m <= MAX_COMBINATIONS (-1 if none)."""
+    n = -1
+    while (2 * (n + 1) + 3) ** m <= MAX_COMBINATIONS:
+        n += 1
+    return n
+
+
+def enumerate_plan(
+    m: int,
+    n_max: int,
+    poses: int,
+    *,
+    memory_budget_bytes: int | None = None,
+    chunk_size: int | None = None,
+    itemsize: int = 8,
+    devices: int = 1,
+) -> EnumeratePlan:
+    """Chunk size of an enumerate sweep from a memory budget.
+
+    Args:
+        m: number of cables.
+        n_max: largest revolution count tried per cable.
+        poses: number of grid poses.
+        memory_budget_bytes: working memory allowed for one chunk (all devices together),
+            default `DEFAULT_MEMORY_BUDGET_BYTES` (1 GiB).
+        chunk_size: optional upper bound on the poses per chunk.
+        itemsize: bytes of the float dtype (8 for float64, 4 for float32).
+        devices: devices the chunk is sharded over (the chunk is a multiple of it).
+
+    Returns:
+        An `EnumeratePlan`; `chunk` = min(chunk_size, poses, budget // bytes_per_pose),
+        rounded to the devices.
+
+    Raises:
+        ValueError: more than `MAX_COMBINATIONS` combinations per pose (for m >= 8 even with
+            n_max = 0: enumerate cannot handle that many cables), or one pose per device
+            needs more than the budget; the message says what to change.
+    """
+    budget = DEFAULT_MEMORY_BUDGET_BYTES if memory_budget_bytes is None else memory_budget_bytes
+    if not isinstance(budget, (int, np.integer)) or isinstance(budget, bool) or budget < 1:
+        raise ValueError(
+            f"memory_budget_bytes: expected an integer number of bytes >= 1, got {budget!r}"
+        )
+    budget = int(budget)
+    K = 2 * n_max + 3
+    C = K**m
+    if C > MAX_COMBINATIONS:
+        best = _largest_n_max(m)
+        if best < 0:
+            raise ValueError(
+                f"mode='enumerate' cannot handle {m} cables: even with n_max = 0 a pose has "
+                f"3^{m} = {C} branch combinations, over the limit of {MAX_COMBINATIONS} (at "
+                "most 7 cables can be enumerated); use mode='continuation', which follows "
+                "one wrap history per pose"
+            )
+        raise ValueError(
+            f"n_max: {K}^{m} = {C} branch combinations per pose exceed {MAX_COMBINATIONS}; "
+            f"use n_max <= {best} for {m} cables (or mode='continuation')"
+        )
+    bpc = bytes_per_combination(m, itemsize)
+    bpp = C * bpc
+    per_budget = (budget // bpp) // devices * devices
+    if per_budget < devices:
+        raise ValueError(
+            f"memory_budget_bytes: one pose's {K}^{m} = {C} branch combinations ({m} cables, "
+            f"n_max = {n_max}) need about {bpp * devices / 2**20:.2f} MiB of working memory "
+            f"({devices} device(s)), over memory_budget_bytes = {budget}; raise "
+            "memory_budget_bytes, lower n_max or use mode='continuation'"
+        )
+    want = max(1, min(poses, chunk_size if chunk_size is not None else poses))
+    want = -(-want // devices) * devices
+    return EnumeratePlan(C, bpc, bpp, min(want, per_budget), budget)
+
+
+def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
+    """Best branch combination at one pose: the `_evaluate` outputs of the best one, and its
+    (lam (m,) int8, n (m,) int16)."""
+    g = cable_geometries(robot, R)
+    m = robot.m
+    cols, valids = [], []
+    for lam_o, n_o in options:
+        lam = jnp.full((m,), lam_o, jnp.int32)
+        raw = lam_o * g.phi - g.beta
+        w = jnp.where(lam_o == 0, 0.0, jnp.mod(raw, TWO_PI) + TWO_PI * n_o)
+        out = pose_kinematics(robot, R, lam, w)
+        cols.append(jnp.cross(out.leave_point, out.direction))  # (m, 3)
+        valids.append(out.valid & _on_link(robot, R, out.leave_point))
+    cols = jnp.stack(cols, axis=1)  # (m, K, 3)
+    valids = jnp.stack(valids, axis=1)  # (m, K)
+    ar = jnp.arange(m)
+    Wc = cols[ar[None, :], combos]  # (C, m, 3)
+    vc = jnp.all(valids[ar[None, :], combos], axis=1)  # (C,)
+    res = jax.vmap(lambda W: wrench_closure(W.T, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol))(
+        Wc
+    )
+    score = jnp.where(vc, res.margin, -1.0)
+    best = jnp.argmax(score)
+    Wb = Wc[best].T
+    adm = jnp.any(vc)
+    mw = jnp.maximum(score[best], 0.0)
+    clos = jnp.any(vc & res.closure)
+    Wstraight = straight_structure_matrix(robot, R)
+    cc = wrench_closure(Wstraight, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol)
+    free = ~jnp.any(straight_interference(robot, R))
+    if cfg.bounds is None:
+        feas = jnp.zeros((), bool)
+    else:
+        w_ext = external_torque(LinkWeight(*cfg.weight), R)
+        feas = wrench_feasible(Wb, w_ext, cfg.bounds[0], cfg.bounds[1]).feasible & adm
+    opt = jnp.asarray(np.array(options, dtype=np.int32))  # (K, 2): (lam, n) of each option
+    lam_best = opt[combos[best], 0].astype(jnp.int8)
+    n_best = opt[combos[best], 1].astype(jnp.int16)
+    stats = (mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas)
+    return (*stats, lam_best, n_best)
+
+
+@functools.partial(jax.jit, static_argnames=("kind", "cfg", "options", "N1", "N2"))
+def _enum_chunk(robot, axes, idx, *, kind, cfg, options, N1, N2):
+    """Enumeration on a chunk of flat pose indices (C,)."""
+    combos = jnp.asarray(
+        np.array(list(itertools.product(range(len(options)), repeat=robot.m))), jnp.int32
+    )
+    i0, i1, i2 = idx // (N1 * N2), (idx // N2) % N1, idx % N2
+    R = _rot(kind, axes[0][i0], axes[1][i1], axes[2][i2])
+    return jax.vmap(lambda Rp: _enumerate_pose(robot, cfg, Rp, options, combos))(R)
+
+
+def _enumerate(
+    robot: Robot,
+    grid: OrientationGrid,
+    cfg: _Config,
+    options: tuple,
+    plan: EnumeratePlan,
+    mesh,
+    progress: bool,
+):
+    """Runs the enumerate sweep in `plan.chunk`-pose chunks; outputs of grid shape."""
+    dt = robot.P.dtype
+    _, N1, N2 = grid.shape
+    axes = tuple(jnp.asarray(a, dt) for a in grid.axes)
+
+    def fn(idx):
+        return _enum_chunk(robot, axes, idx, kind=grid.kind, cfg=cfg, options=options, N1=N1, N2=N2)
+
+    idx = np.arange(grid.size, dtype=np.int64)
+    res = _run_chunks(fn, (idx,), grid.size, plan.chunk, mesh, progress, "workspace")
+    return [r.reshape(grid.shape + r.shape[1:]) for r in res]

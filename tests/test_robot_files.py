@@ -347,8 +347,9 @@ def test_readme_batched_rollouts():
     # --- end of snippet ---
     assert isinstance(batch0, wj.WrapState) and batch0.lam.shape == (3, 4)
     assert out.length.shape == (3, 91, 4)
+    single = jax.jit(wj.rollout)
     for b in range(3):
-        _, ob = wj.rollout(robot, R[b], states[b])
+        _, ob = single(robot, R[b], states[b])
         np.testing.assert_allclose(out.length[b], ob.length, rtol=1e-13)
         np.testing.assert_array_equal(out.lam[b], ob.lam)
 
@@ -361,3 +362,13 @@ def test_replace_unchecked_keeps_metadata_and_structure():
     assert jax.tree_util.tree_structure(q) == jax.tree_util.tree_structure(r)
     with pytest.raises(ValueError, match="unknown field"):
         r.replace_unchecked(units="cm")
+
+
+def test_example_file_is_the_paper_robot():
+    loaded = wj.load(EXAMPLE)
+    paper = wj.paper_robot()
+    for f in ("a", "P", "rA", "h"):
+        np.testing.assert_array_equal(getattr(loaded.robot, f), getattr(paper, f))
+    s = wj.paper_initial_state(paper)
+    for f in ("lam", "n", "w"):
+        np.testing.assert_array_equal(getattr(loaded.state, f), getattr(s, f))

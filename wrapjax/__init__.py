@@ -62,6 +62,10 @@ from wrapjax._src.statics.tension import wrench_feasible as wrench_feasible
 from wrapjax._src.tree.kinematics import body_poses as body_poses
 from wrapjax._src.tree.model import Model as Model
 from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
+from wrapjax._src.tendon.rollout import TendonOutput as TendonOutput
+from wrapjax._src.tendon.rollout import TendonState as TendonState
+from wrapjax._src.tendon.rollout import tendon_rollout as tendon_rollout
+from wrapjax._src.tendon.rollout import tendon_state as tendon_state
 from wrapjax._src.viz.rollout_plots import plot_lengths as plot_lengths
 from wrapjax._src.viz.workspace_plots import plot_workspace_slices as plot_workspace
 from wrapjax._src.workspace.sweep import OrientationGrid as OrientationGrid

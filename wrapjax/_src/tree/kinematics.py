@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from wrapjax._src.tree.model import Model
 
@@ -98,6 +99,12 @@ def _rotvec_quat(v: jax.Array) -> jax.Array:
 def body_poses(model: Model, q: jax.Array) -> BodyPoses:
     """World pose of every body at configuration `q` (mj_kinematics).
 
+    Vectorised: every joint's transform is computed at once (per joint type), composed per body
+    in joint order (one step per joint slot), then composed down the tree one depth level at a
+    time. Each joint acts in the frame reached so far: a hinge/ball rotates about its anchor
+    `jnt_pos` ((jnt_pos - R jnt_pos, R)), a slide translates along its axis; MuJoCo's
+    sequential update in mj_kinematics is the same composition.
+
     Args:
         model: the model.
         q: (nq,) qpos (hinge rad, slide length, ball/free quaternions (w, x, y, z)).
@@ -108,51 +115,81 @@ def body_poses(model: Model, q: jax.Array) -> BodyPoses:
     q = jnp.asarray(q)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
-    xquat, xpos = _body_quats(model, q)
-    return BodyPoses(jnp.stack(xpos), quat_to_mat(jnp.stack(xquat)))
+    xpos, xquat = _world_transforms(model, q)
+    return BodyPoses(xpos, quat_to_mat(xquat))
 
 
-def _body_quats(model: Model, q: jax.Array):
-    dtype = model.body_pos.dtype
-    xpos = [jnp.zeros(3, dtype)]
-    xquat = [jnp.array([1.0, 0.0, 0.0, 0.0], dtype)]
-    xmat = [jnp.eye(3, dtype=dtype)]
-    qadr = model.jnt_qposadr
+def _compose(p1, q1, p2, q2):
+    """(p1, q1) o (p2, q2) for rigid transforms with positions (..., 3), quaternions (..., 4)."""
+    return p1 + jnp.einsum("...ij,...j->...i", quat_to_mat(q1), p2), quat_mul(q1, q2)
+
+
+def _plan(model: Model):
+    """Static index plan: joint groups, per-body joint slots, tree levels (numpy)."""
+    jt = model.jnt_type
+    qadr = np.asarray(model.jnt_qposadr, dtype=np.int64)
     joints_of: dict[int, list[int]] = {}
     for j, b in enumerate(model.jnt_body):
         joints_of.setdefault(b, []).append(j)
-    for i in range(1, model.nbody):
-        jnts = joints_of.get(i, [])
-        if len(jnts) == 1 and model.jnt_type[jnts[0]] == "free":
-            a = qadr[jnts[0]]
-            pos = q[a : a + 3]
-            quat = _normalize4(q[a + 3 : a + 7])
+    free_body = {b for b, js in joints_of.items() if len(js) == 1 and jt[js[0]] == "free"}
+    nslot = max([len(js) for b, js in joints_of.items() if b not in free_body], default=0)
+    # slots[k, b] = joint index of body b's k-th joint, or njnt (identity) where none.
+    slots = np.full((nslot, model.nbody), model.njnt, dtype=np.int64)
+    for b, js in joints_of.items():
+        if b not in free_body:
+            slots[: len(js), b] = js
+    depth = [0] * model.nbody
+    parent = list(model.body_parent)
+    for b in free_body:
+        parent[b] = 0
+    for b in range(1, model.nbody):
+        depth[b] = depth[parent[b]] + 1
+    levels = [
+        np.asarray([b for b in range(1, model.nbody) if depth[b] == d], dtype=np.int64)
+        for d in range(1, max(depth, default=0) + 1)
+    ]
+    return jt, qadr, sorted(free_body), joints_of, slots, np.asarray(parent), levels
+
+
+def _world_transforms(model: Model, q: jax.Array):
+    jt, qadr, free_body, joints_of, slots, parent, levels = _plan(model)
+    dt = model.body_pos.dtype
+    njnt, nbody = model.njnt, model.nbody
+    # Every joint's transform in the frame reached before it (identity row at index njnt).
+    jp = jnp.zeros((njnt + 1, 3), dt)
+    jq = jnp.zeros((njnt + 1, 4), dt).at[:, 0].set(1.0)
+    for kind in ("hinge", "slide", "ball"):
+        idx = np.asarray([j for j in range(njnt) if jt[j] == kind], dtype=np.int64)
+        if idx.size == 0:
+            continue
+        a = qadr[idx]
+        if kind == "slide":
+            jp = jp.at[idx].set(model.jnt_axis[idx] * (q[a] - model.qpos0[a])[:, None])
+            continue
+        if kind == "hinge":
+            rot = _axis_angle_quat(model.jnt_axis[idx], q[a] - model.qpos0[a])
         else:
-            pid = model.body_parent[i]
-            if pid:
-                pos = xmat[pid] @ model.body_pos[i] + xpos[pid]
-                quat = quat_mul(xquat[pid], model.body_quat[i])
-            else:
-                pos = model.body_pos[i]
-                quat = model.body_quat[i]
-            for j in jnts:
-                jt, a = model.jnt_type[j], qadr[j]
-                R = quat_to_mat(quat)
-                anchor = R @ model.jnt_pos[j] + pos
-                if jt == "slide":
-                    pos = pos + (R @ model.jnt_axis[j]) * (q[a] - model.qpos0[a])
-                else:
-                    if jt == "ball":
-                        qloc = _normalize4(q[a : a + 4])
-                    else:
-                        qloc = _axis_angle_quat(model.jnt_axis[j], q[a] - model.qpos0[a])
-                    quat = quat_mul(quat, qloc)
-                    pos = anchor - quat_to_mat(quat) @ model.jnt_pos[j]
-        quat = _normalize4(quat)
-        xpos.append(pos)
-        xquat.append(quat)
-        xmat.append(quat_to_mat(quat))
-    return xquat, xpos
+            rot = _normalize4(q[a[:, None] + np.arange(4)])
+        anchor = model.jnt_pos[idx]
+        jp = jp.at[idx].set(anchor - jnp.einsum("jik,jk->ji", quat_to_mat(rot), anchor))
+        jq = jq.at[idx].set(rot)
+    # Local transforms: body offset, then the body's joints in order.
+    lp, lq = model.body_pos, model.body_quat
+    for k in range(slots.shape[0]):
+        lp, lq = _compose(lp, lq, jp[slots[k]], jq[slots[k]])
+    if free_body:
+        fb = np.asarray(free_body, dtype=np.int64)
+        a = qadr[[joints_of[b][0] for b in free_body]]
+        lp = lp.at[fb].set(q[a[:, None] + np.arange(3)])
+        lq = lq.at[fb].set(_normalize4(q[a[:, None] + 3 + np.arange(4)]))
+    xpos = jnp.zeros((nbody, 3), dt)
+    xquat = jnp.zeros((nbody, 4), dt).at[:, 0].set(1.0)
+    for lev in levels:
+        par = parent[lev]
+        p, qq = _compose(xpos[par], xquat[par], lp[lev], lq[lev])
+        xpos = xpos.at[lev].set(p)
+        xquat = xquat.at[lev].set(_normalize4(qq))
+    return xpos, xquat
 
 
 def site_positions(model: Model, poses: BodyPoses) -> jax.Array:
@@ -189,16 +226,23 @@ def integrate_pos(model: Model, q: jax.Array, v: jax.Array) -> jax.Array:
     Returns:
         (nq,) qpos.
     """
-    parts = []
-    for j, jt in enumerate(model.jnt_type):
-        a, d = model.jnt_qposadr[j], model.jnt_dofadr[j]
-        if jt in ("hinge", "slide"):
-            parts.append(q[a : a + 1] + v[d : d + 1])
-        elif jt == "ball":
-            parts.append(quat_mul(_normalize4(q[a : a + 4]), _rotvec_quat(v[d : d + 3])))
-        else:
-            parts.append(q[a : a + 3] + v[d : d + 3])
-            parts.append(quat_mul(_normalize4(q[a + 3 : a + 7]), _rotvec_quat(v[d + 3 : d + 6])))
-    if not parts:
-        return q
-    return jnp.concatenate(parts)
+    jt = model.jnt_type
+    qadr = np.asarray(model.jnt_qposadr, dtype=np.int64)
+    dadr = np.asarray(model.jnt_dofadr, dtype=np.int64)
+
+    def sel(*kinds):
+        return np.asarray([j for j in range(model.njnt) if jt[j] in kinds], dtype=np.int64)
+
+    out = q
+    one = sel("hinge", "slide")
+    if one.size:
+        out = out.at[qadr[one]].add(v[dadr[one]])
+    free = sel("free")
+    if free.size:
+        out = out.at[qadr[free][:, None] + np.arange(3)].add(v[dadr[free][:, None] + np.arange(3)])
+    for idx, qo, do in ((sel("ball"), 0, 0), (free, 3, 3)):
+        if idx.size:
+            qi = qadr[idx][:, None] + qo + np.arange(4)
+            dq = _rotvec_quat(v[dadr[idx][:, None] + do + np.arange(3)])
+            out = out.at[qi].set(quat_mul(_normalize4(q[qi]), dq))
+    return out

@@ -1,0 +1,197 @@
+"""Spatial tendon lengths, Jacobians and rollouts of MJCF models against MuJoCo (issue 9)."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from test_tree import random_qpos
+
+import wrapjax as wj
+from wrapjax._src.kernels.surface import WrapSegmentState
+from wrapjax._src.tendon.paths import tendon_jacobian, tendon_lengths
+from wrapjax._src.tree.kinematics import integrate_pos
+
+N_Q = 1000
+
+# Sites through bodies of every joint type, and pulleys (two divisors, three branches).
+SITES_XML = """
+<mujoco model="sites">
+  <compiler angle="radian" boundmass="0.001" boundinertia="1e-6"/>
+  <worldbody>
+    <site name="w0" pos="0.3 -0.2 0.1"/>
+    <site name="w1" pos="-0.4 0.1 0.5"/>
+    <body name="a" pos="0.1 0.2 0.3" euler="0.3 -0.2 0.5">
+      <joint name="h1" type="hinge" axis="0.3 0.5 0.8" pos="0.05 -0.02 0.1" ref="0.4"/>
+      <site name="sa" pos="0.2 0.1 -0.1"/>
+      <body name="b" pos="0.3 0 0.1" quat="0.9 0.1 0.3 -0.2">
+        <joint name="s1" type="slide" axis="1 0.2 -0.4" ref="0.05" range="-0.1 0.2"/>
+        <joint name="h2" type="hinge" axis="0 1 0" pos="-0.1 0.03 0.02" range="-1 1.5"/>
+        <site name="sb" pos="0.1 0.2 0.3"/>
+        <body name="c" pos="0 0.2 0" euler="0 0.7 0">
+          <joint name="b1" type="ball" pos="0.02 0.03 -0.04"/>
+          <site name="sc" pos="0.05 -0.1 0.2"/>
+          <site name="sc2" pos="-0.15 0.1 0.05"/>
+        </body>
+      </body>
+    </body>
+    <body name="f" pos="1 2 3">
+      <freejoint name="free"/>
+      <site name="sf" pos="0.1 0.1 -0.3"/>
+      <body name="g" pos="0.2 0 0" euler="0.2 0.1 0">
+        <joint name="b2" type="ball" pos="0 0.1 0"/>
+        <site name="sg" pos="0 0.3 0"/>
+      </body>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="chain">
+      <site site="w0"/><site site="sa"/><site site="sb"/><site site="sc"/>
+      <site site="sf"/><site site="sg"/>
+    </spatial>
+    <spatial name="pulleys">
+      <site site="w1"/><site site="sa"/>
+      <pulley divisor="2"/>
+      <site site="sa"/><site site="sc"/>
+      <pulley divisor="3"/>
+      <site site="sa"/><site site="sb"/><site site="sg"/>
+    </spatial>
+    <spatial name="same_body">
+      <site site="sc"/><site site="sc2"/>
+    </spatial>
+  </tendon>
+</mujoco>
+"""
+
+
+def mujoco_tendons(m: mujoco.MjModel, Q: np.ndarray):
+    """MuJoCo's ten_length (T, ntendon) and dense ten_J (T, ntendon, nv) at each qpos."""
+    d = mujoco.MjData(m)
+    L = np.zeros((len(Q), m.ntendon))
+    J = np.zeros((len(Q), m.ntendon, m.nv))
+    for k, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        L[k] = d.ten_length
+        for t in range(m.ntendon):  # ten_J is sparse (CSR, structure in mjModel) in mujoco 4
+            adr, nnz = m.ten_J_rowadr[t], m.ten_J_rownnz[t]
+            J[k, t, m.ten_J_colind[adr : adr + nnz]] = d.ten_J[adr : adr + nnz]
+    return L, J
+
+
+@jax.jit
+def ours_memoryless(model, Q):
+    """Lengths, Jacobians, validity and states at each q with MuJoCo's memoryless choice."""
+
+    def one(q):
+        st = wj.tendon_state(model, q)
+        s = WrapSegmentState(*st)
+        tl = tendon_lengths(model, q, s)
+        return tl.length, tendon_jacobian(model, q, s), tl.valid, st
+
+    return jax.vmap(one)(Q)
+
+
+def central_fd_jacobian(model, Q, state, h=1e-6):
+    """(T, ntendon, nv) central differences of the lengths along q (+) (+-h e_k)."""
+    nv = model.nv
+
+    @jax.jit
+    def fd(Q, state):
+        def one(q, st):
+            def col(e):
+                lp = tendon_lengths(model, integrate_pos(model, q, e), st).length
+                lm = tendon_lengths(model, integrate_pos(model, q, -e), st).length
+                return (lp - lm) / (2 * h)
+
+            return jax.vmap(col, out_axes=-1)(h * jnp.eye(nv))
+
+        return jax.vmap(one)(Q, state)
+
+    return fd(Q, state)
+
+
+@pytest.fixture(scope="module")
+def sites_model():
+    m = mujoco.MjModel.from_xml_string(SITES_XML)
+    return m, wj.load_mjcf(SITES_XML)
+
+
+@pytest.fixture(scope="module")
+def sites_eval(sites_model):
+    m, model = sites_model
+    Q = random_qpos(m, N_Q, np.random.default_rng(10))
+    return Q, mujoco_tendons(m, Q), ours_memoryless(model, jnp.asarray(Q))
+
+
+def test_sites_and_pulleys_match_mujoco(sites_model, sites_eval):
+    m, model = sites_model
+    assert model.nwrap == 0 and model.ntendon == 3
+    Q, (L_ref, J_ref), (L, J, valid, _) = sites_eval
+    np.testing.assert_allclose(L, L_ref, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-9)
+    assert np.all(valid)
+    # Not trivially zero: two tendons move, the one within a single body does not.
+    assert np.all(np.abs(J_ref[:, :2]).max(axis=(0, 2)) > 0.1)
+    np.testing.assert_allclose(L[:, 2], L[0, 2], rtol=1e-14)
+
+
+def test_pulley_branches_are_divided_by_hand(sites_model, sites_eval):
+    """Independent NumPy check of the pulley rule on MuJoCo's site positions."""
+    m, model = sites_model
+    Q, _, (L, _, _, _) = sites_eval
+    Q = Q[:20]
+    d = mujoco.MjData(m)
+
+    def s(name):
+        return d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)]
+
+    for k, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        dist = lambda a, b: np.linalg.norm(s(a) - s(b))  # noqa: E731
+        ref = dist("w1", "sa") + dist("sa", "sc") / 2 + (dist("sa", "sb") + dist("sb", "sg")) / 3
+        np.testing.assert_allclose(L[k, 1], ref, rtol=1e-12)
+
+
+def test_sites_jacobian_matches_central_differences(sites_model, sites_eval):
+    m, model = sites_model
+    Q, _, (_, J, _, st) = sites_eval
+    J_fd = central_fd_jacobian(
+        model,
+        jnp.asarray(Q[:100]),
+        jax.tree_util.tree_map(lambda x: x[:100], WrapSegmentState(*st)),
+    )
+    J = J[:100]
+    np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-8)
+
+
+def test_tendon_rollout_without_wraps_is_the_pointwise_result(sites_model):
+    m, model = sites_model
+    Q = jnp.asarray(random_qpos(m, 30, np.random.default_rng(13)))
+    st0 = wj.tendon_state(model, Q[0])
+    st_T, out = jax.jit(wj.tendon_rollout)(model, Q, st0)
+    L, J, _, _ = ours_memoryless(model, Q)
+    np.testing.assert_allclose(out.length, L, rtol=1e-14)
+    np.testing.assert_allclose(out.jacobian, J, rtol=0, atol=1e-14)
+    assert out.length.shape == (30, 3) and out.jacobian.shape == (30, 3, m.nv)
+    assert out.side.shape == (30, 0) and np.all(out.valid)
+    assert st_T.side.shape == (0,)
+
+
+def test_rollout_input_errors(sites_model):
+    m, model = sites_model
+    st0 = wj.tendon_state(model, jnp.asarray(m.qpos0))
+    with pytest.raises(ValueError, match=r"Q: expected shape \(T, 18\)"):
+        wj.tendon_rollout(model, jnp.zeros((4, 3)), st0)
+    with pytest.raises(TypeError, match="state0: expected a wrapjax.TendonState"):
+        wj.tendon_rollout(model, jnp.zeros((4, 18)), (1, 2))
+    with pytest.raises(TypeError, match="model: expected a wrapjax.Model"):
+        wj.tendon_state("model.xml", jnp.zeros(18))
+
+
+MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models", "legacy")

@@ -1,0 +1,1 @@
+"""Private implementation of wrapjax (see the package docstring for the layout)."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import re
 import warnings
 
 import jax
@@ -20,6 +21,7 @@ from scipy.optimize import linprog
 
 import wrapjax as wj
 from wrapjax import design
+from wrapjax._src.workspace.sweep import home_state
 from wrapjax.cli import main
 
 
@@ -86,6 +88,16 @@ def _run_cli(argv):
     return buf.getvalue()
 
 
+def _cli_error(argv, capsys, match):
+    """The CLI refuses `argv` with exit status 2 and an error message matching `match`."""
+    capsys.readouterr()
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = main(argv)
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err), err
+
+
 # --------------------------------------------------------------------------------------------
 # Item 2: the target's initial state is derived for the robot, for any number of cables.
 
@@ -117,7 +129,7 @@ def test_cone_target_home_rule_where_a_cable_cuts_the_link():
     np.testing.assert_array_equal(np.asarray(s0.lam), lam_np)
     np.testing.assert_allclose(np.asarray(s0.w), w_np, atol=1e-12)
     # workspace's home state at R = I follows the same rule.
-    home = wj.home_state(robot)
+    home = home_state(robot)
     lam_I, w_I = _home_rule_numpy(robot, np.eye(3))
     np.testing.assert_array_equal(np.asarray(home.lam), lam_I)
     np.testing.assert_allclose(np.asarray(home.w), w_I, atol=1e-12)
@@ -169,7 +181,8 @@ def test_three_cables_refuse_the_closure_objectives():
 
 def test_optimize_returns_the_best_iterate_by_the_measure():
     """A divergent step (sgd on a quadratic with lr > 1): every step is worse than the start."""
-    robot = rig(4)
+    r4 = rig(4)
+    robot = wj.Robot(r4.a, r4.P, r4.rA, r4.h)  # no link length: nothing clips the heights
     h_star = np.array([0.23, 0.23, 0.23, 0.23])
     objective = lambda r: jnp.sum((r.h - h_star) ** 2)  # noqa: E731
     seen = {}
@@ -216,7 +229,9 @@ def test_large_learning_rate_keeps_the_best_design(tmp_path):
     wj.save_robot(robot, path)
     with pytest.warns(UserWarning, match="worse than the start"):
         res = json.loads(
-            _run_cli(["design", str(path), "--json", "--steps", "30", "--lr", "0.2", "--out", str(out)])
+            _run_cli(
+                ["design", str(path), "--json", "--steps", "30", "--lr", "0.2", "--out", str(out)]
+            )
         )
     meas = res["measure"]
     assert meas["before"] == 1.0  # the rig serves the whole cone as given
@@ -232,27 +247,35 @@ def test_large_learning_rate_keeps_the_best_design(tmp_path):
 
 
 def test_default_learning_rate_scales_with_the_robot():
-    """The closure objective is invariant under a change of length unit, so are the iterates."""
-    cm = wj.paper_robot()
+    """The closure objective is invariant under a change of length unit, so are the iterates.
+
+    adam's step is invariant under a scaling of the gradient (up to its eps), so with a
+    learning rate proportional to the robot's size the iterates in metres are 0.01 times
+    those in centimetres; with a fixed learning rate they would differ by a factor of 100.
+    """
+    metres = rig(4)
     s = 0.01
-    metres = wj.Robot(cm.a * s, np.asarray(cm.P) * s, cm.rA, np.asarray(cm.h) * s)
-    assert design.default_learning_rate(metres) == pytest.approx(s * design.default_learning_rate(cm))
-    news = []
+    cm = wj.Robot(metres.a / s, np.asarray(metres.P) / s, metres.rA, np.asarray(metres.h) / s, L=30)
+    lr_m = design.default_learning_rate(metres)
+    assert lr_m == pytest.approx(s * design.default_learning_rate(cm), rel=1e-12)
+    runs = []
     for rob in (cm, metres):
-        target = design.cone_target(45.0, robot=rob, count=13)
+        target = design.cone_target(45.0, robot=rob, count=25)
         new, hist = design.optimize(
             rob, design.closure_objective(target), steps=4, progress=False, measure=None
         )
-        news.append((rob, new, hist))
-    (r_cm, n_cm, h_cm), (r_m, n_m, h_m) = news
-    np.testing.assert_allclose(h_m.objective, h_cm.objective, rtol=1e-6)
-    moved = np.abs(np.asarray(n_cm.P) - np.asarray(r_cm.P)).max()
-    assert moved > 0.5 * design.default_learning_rate(cm)  # it did move
-    np.testing.assert_allclose(np.asarray(n_m.P), s * np.asarray(n_cm.P), rtol=0, atol=1e-5 * s)
-    np.testing.assert_allclose(np.asarray(n_m.h), s * np.asarray(n_cm.h), rtol=0, atol=1e-5 * s)
+        runs.append((rob, new, hist))
+    (r_cm, n_cm, h_cm), (r_m, n_m, h_m) = runs
+    np.testing.assert_allclose(h_m.objective, h_cm.objective, rtol=2e-4)
+    moved = np.abs(np.asarray(n_m.P) - np.asarray(r_m.P)).max()
+    assert moved > 2 * lr_m  # four steps of about lr_m each
+    # Same iterates up to 1% of one step (adam's eps = 1e-8 is in gradient units).
+    tol = 0.01 * lr_m
+    np.testing.assert_allclose(np.asarray(n_m.P), s * np.asarray(n_cm.P), rtol=0, atol=tol)
+    np.testing.assert_allclose(np.asarray(n_m.h), s * np.asarray(n_cm.h), rtol=0, atol=tol)
 
 
-def test_bounds_are_validated():
+def test_bounds_are_validated(capsys):
     with pytest.raises(ValueError, match=r"P_lo.*P_hi.*axis z"):
         design.Constraints(P_lo=(0.0, 0.0, 1.0), P_hi=(1.0, 1.0, 0.0))
     with pytest.raises(ValueError, match=r"h_lo.*h_hi"):
@@ -269,10 +292,13 @@ def test_bounds_are_validated():
         design.optimize(
             robot, lambda r: jnp.sum(r.h), steps=1, constraints=design.Constraints(h_lo=0.4)
         )
-    with pytest.raises(ValueError, match=r"h-range|h_range"):
-        _run_cli(["design", "--paper", "--h-range", "30", "5", "--json"])
-    with pytest.raises(ValueError, match=r"p-box|P_box"):
-        _run_cli(["design", "--paper", "--p-box", "1", "0", "0", "0", "1", "1", "--json"])
+    argv = ["design", "--paper", "--json", "--steps", "1"]
+    _cli_error([*argv, "--h-range", "30", "5"], capsys, r"--h-range: LO = 30 > HI = 5")
+    _cli_error([*argv, "--p-box", "1", "0", "0", "0", "1", "1"], capsys, r"--p-box: XLO = 1 > XHI")
+    with pytest.raises(ValueError, match=r"h_range: lo > hi"):
+        design.design_task(robot, h_range=(0.3, 0.1))
+    with pytest.raises(ValueError, match=r"P_box: lo > hi on axis y"):
+        design.design_task(robot, P_box=((0, 1, 0), (1, 0, 1)))
 
 
 def test_library_defaults_of_a_user_robot():
@@ -314,11 +340,12 @@ def test_before_is_the_robot_as_given(tmp_path):
     assert res["measure"]["before"] == design.closure_fraction(robot, full)
 
 
-def test_three_cables_in_the_cli(tmp_path):
+def test_three_cables_in_the_cli(tmp_path, capsys):
     path = tmp_path / "rig3.toml"
     wj.save_robot(rig(3), path)
+    _cli_error(["design", str(path), "--json", "--steps", "1"], capsys, "m >= 4 cables, got 3")
     with pytest.raises(ValueError, match="m >= 4 cables, got 3"):
-        _run_cli(["design", str(path), "--json", "--steps", "1"])
+        design.design_task(rig(3), objective="spread")
     res = json.loads(
         _run_cli(["design", str(path), "--json", "--steps", "2", "--objective", "travel"])
     )

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+# The objective names of wrapjax.design.OBJECTIVES (kept here so --help needs no JAX).
 _OBJECTIVES = ("closure", "closure-worst", "spread", "travel")
 
 
@@ -16,14 +17,17 @@ def add_parser(sub) -> None:
         help="optimise base points and attachment heights with optax",
         description="Optimises a robot's base points P and attachment heights h for a target "
         "path of poses (a cone swept by the link axis) and reports the smooth objective and the "
-        "exact wrench-closure fraction of the target before and after. --paper runs the "
-        "documented default task on the paper robot (see wrapjax.design.paper_task).",
+        "exact measure (wrench-closure fraction of the target; winch travel for --objective "
+        "travel) before (the robot as given) and after (the best iterate by that measure, not "
+        "the last one). --paper runs the documented default task on the paper robot (see "
+        "wrapjax.design.paper_task); otherwise wrapjax.design.design_task.",
     )
     p.add_argument(
         "robot",
         nargs="?",
         help="robot TOML file (its lam / n or wrap_angle give the "
-        "initial wrap directions and turns at the first pose)",
+        "initial wrap directions and turns at the first pose; all lam = 0, the default, "
+        "means free where the straight cable clears the link, else wrapped the short way)",
     )
     p.add_argument(
         "--paper", action="store_true", help="the default task on the paper robot (no ROBOT needed)"
@@ -42,7 +46,7 @@ def add_parser(sub) -> None:
         type=float,
         default=None,
         help="adam learning rate, length unit per step (default 0.2 with --paper, "
-        "else 0.5%% of the largest |P|)",
+        "else 0.5%% of the largest |P|, wrapjax.design.default_learning_rate)",
     )
     p.add_argument("--tilt", type=float, default=45.0, help="cone half-angle, deg (default 45)")
     p.add_argument("--count", type=int, default=121, help="samples of the target (default 121)")
@@ -80,33 +84,12 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _objective(name: str, target):
-    from wrapjax import design
-
-    if name == "closure":
-        return design.closure_objective(target)
-    if name == "closure-worst":
-        return design.closure_objective(target, reduce="softmin")
-    if name == "spread":
-        return design.tension_spread_objective(target)
-    return design.winch_travel_objective(target)
-
-
-def _travel(robot, target) -> float:
-    import numpy as np
-
-    from wrapjax._src.design.objectives import _target_rollout_jit
-
-    out = _target_rollout_jit(robot, target)
-    length = np.asarray(out.length, dtype=np.float64)
-    return float(np.sum(length.max(axis=0) - length.min(axis=0)))
-
-
 def run(args) -> int:
-    """Runs the design; returns 0."""
+    """Parses the arguments into a `wrapjax.design` task, runs it and prints it; returns 0."""
+    import warnings
+
     import jax.numpy as jnp
     import numpy as np
-    import optax
 
     from wrapjax import design
     from wrapjax._src.io.robot_toml import load_initial, load_robot, save_robot
@@ -114,17 +97,24 @@ def run(args) -> int:
     dtype = jnp.float32 if args.float32 else None
     if args.paper == (args.robot is not None):
         raise ValueError("give a ROBOT.toml file or --paper (not both)")
+    if args.h_range is not None and args.h_range[0] > args.h_range[1]:
+        raise ValueError(
+            f"--h-range: LO = {args.h_range[0]:g} > HI = {args.h_range[1]:g} (a reversed range)"
+        )
+    if args.p_box is not None:
+        for j, axis in enumerate("XYZ"):
+            if args.p_box[j] > args.p_box[3 + j]:
+                raise ValueError(
+                    f"--p-box: {axis}LO = {args.p_box[j]:g} > {axis}HI = {args.p_box[3 + j]:g} "
+                    "(an empty box)"
+                )
+    objective = args.objective or "closure"
+    steps = 150 if args.steps is None else args.steps
+    if steps < 0:
+        raise ValueError(f"--steps: expected >= 0, got {steps}")
     if args.paper:
-        task = design.paper_task(dtype=dtype)
-        robot, target, constraints = task.robot, task.target, task.constraints
-        name = args.objective or "closure"
-        objective = task.objective if name == "closure" else _objective(name, target)
-        params = task.params
-        steps = task.steps if args.steps is None else args.steps
-        optimizer = task.optimizer if args.lr is None else optax.adam(args.lr)
-        description = task.description
-        lam0 = np.asarray(target.lam0)
-        n0 = np.asarray(target.n0)
+        kw = {} if args.lr is None else {"learning_rate": args.lr}
+        task = design.paper_task(steps, dtype=dtype, objective=objective, **kw)
     else:
         robot = load_robot(args.robot, dtype=dtype)
         init = load_initial(args.robot)
@@ -133,80 +123,72 @@ def run(args) -> int:
             n0 = np.floor(np.asarray(init["wrap_angle"]) / (2 * np.pi)).astype(int)
         else:
             n0 = np.asarray(init["n"])
-        target = design.cone_target(
-            args.tilt, count=args.count, sweep_deg=args.sweep, lam0=lam0, n0=n0, spin=args.spin
+        task = design.design_task(
+            robot,
+            lam0=lam0,
+            n0=n0,
+            tilt_deg=args.tilt,
+            count=args.count,
+            sweep_deg=args.sweep,
+            spin=args.spin,
+            objective=objective,
+            params=[s.strip() for s in args.params.split(",") if s.strip()],
+            steps=steps,
+            learning_rate=args.lr,
+            P_box=None if args.p_box is None else (args.p_box[:3], args.p_box[3:]),
+            h_range=args.h_range,
         )
-        name = args.objective or "closure"
-        objective = _objective(name, target)
-        params = tuple(s.strip() for s in args.params.split(",") if s.strip())
-        P = np.asarray(robot.P, dtype=np.float64)
-        scale = float(np.abs(P).max())
-        if args.p_box is not None:
-            lo, hi = np.array(args.p_box[:3]), np.array(args.p_box[3:])
-        else:
-            lo, hi = P.min(axis=0) - 0.15 * scale, P.max(axis=0) + 0.15 * scale
-        if args.h_range is not None:
-            h_lo, h_hi = args.h_range
-        elif robot.L is not None:
-            h_lo, h_hi = 0.0, float(np.asarray(robot.L))
-        else:
-            h_lo, h_hi = 0.0, 1.5 * float(np.asarray(robot.h).max())
-        constraints = design.Constraints(P_lo=lo, P_hi=hi, h_lo=h_lo, h_hi=h_hi)
-        steps = 150 if args.steps is None else args.steps
-        optimizer = optax.adam(0.005 * scale if args.lr is None else args.lr)
-        description = (
-            f"{target.name} from lam0 = {lam0.tolist()}, n0 = {n0.tolist()}; "
-            f"objective {name}; design variables {', '.join(params)}"
-        )
-    if steps < 0:
-        raise ValueError(f"--steps: expected >= 0, got {steps}")
-
-    new, hist = design.optimize(
-        robot,
-        objective,
-        steps=steps,
-        optimizer=optimizer,
-        constraints=constraints,
-        params=params,
-        progress=not (args.no_progress or args.json),
-    )
-    result = design.compare(
-        robot, new, objective, target, objective_values=(hist.objective[0], hist.objective[-1])
-    )
-    result = {"task": description, "objective_name": name, "steps": steps, **result}
-    if name == "travel":
-        result["winch_travel"] = {"before": _travel(robot, target), "after": _travel(new, target)}
-    result["robot"] = {
-        "P": np.asarray(new.P).tolist(),
-        "h": np.asarray(new.h).tolist(),
-        "rA": np.asarray(new.rA).tolist(),
-        "a": float(np.asarray(new.a)),
-    }
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = design.run_task(task, progress=not (args.no_progress or args.json))
+    notes = [str(w.message).removeprefix("optimize: ") for w in caught]
+    for w in caught:  # passed on to the caller's filters (e.g. shown on stderr)
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    result = dict(res.report)
+    new = res.robot
     if args.out:
         # The initial-state rule travels with the robot: directions and turns at the first pose.
-        save_robot(new, args.out, lam=lam0, n=n0, name="design", units=None)
+        lam_out, n_out = task.target.rule(new)
+        save_robot(new, args.out, lam=lam_out, n=n_out, name="design", units=None)
         result["out"] = str(Path(args.out))
+    if notes:
+        result["notes"] = notes
     if args.json:
         json.dump(result, sys.stdout)
         sys.stdout.write("\n")
         return 0
     meas = result["measure"]
-    print(f"Task: {description}")
+    print(f"Task: {task.description}")
     print(
-        f"objective ({name}): before {result['objective'][0]:.6g}, "
-        f"after {result['objective'][1]:.6g} ({steps} steps)"
+        f"objective ({objective}): before {result['objective'][0]:.6g}, "
+        f"after {result['objective'][1]:.6g} (best of {steps} steps: step {result['best_step']})"
     )
-    print(
-        f"wrench-closure fraction of the {meas['samples']} target poses: "
-        f"before {meas['before']:.3f}, after {meas['after']:.3f}"
+    label = (
+        f"wrench-closure fraction of the {meas['samples']} target poses"
+        if meas["name"] == "wrench_closure_fraction"
+        else f"{meas['name'].replace('_', ' ')} over the {meas['samples']} target poses"
     )
-    if "winch_travel" in result:
-        wt = result["winch_travel"]
-        print(f"total winch travel: before {wt['before']:.4g}, after {wt['after']:.4g}")
-    print("optimised design:")
+    print(f"{label}: before {meas['before']:.4g}, after {meas['after']:.4g}")
+    if "wrench_closure_fraction" in result:
+        wc = result["wrench_closure_fraction"]
+        print(
+            f"wrench-closure fraction of the {meas['samples']} target poses: "
+            f"before {wc['before']:.3f}, after {wc['after']:.3f}"
+        )
+    fin = result["final_iterate"]
+    if result["final_worse_than_start"]:
+        fm = "" if fin["measure"] is None else f", {meas['name']} {fin['measure']:.4g}"
+        print(
+            f"note: the final iterate (step {fin['step']}{fm}) is worse than the start; "
+            f"the design below is the best iterate (step {result['best_step']})"
+        )
+    if result["improved"]:
+        print(f"optimised design (best iterate, step {result['best_step']}):")
+    else:
+        print("no iterate improved on the start; the design below is the start:")
     P, h = np.asarray(new.P), np.asarray(new.h)
     for i in range(new.m):
-        print(f"  cable {i + 1}: P = ({P[i, 0]:.3f}, {P[i, 1]:.3f}, {P[i, 2]:.3f}), h = {h[i]:.3f}")
+        print(f"  cable {i + 1}: P = ({P[i, 0]:.4g}, {P[i, 1]:.4g}, {P[i, 2]:.4g}), h = {h[i]:.4g}")
     if args.out:
         print(f"wrote {args.out}")
     return 0

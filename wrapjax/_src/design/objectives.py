@@ -45,7 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -60,7 +60,13 @@ from wrapjax._src.state import WrapState, cable_geometries
 
 __all__ = [
     "Target",
+    "Measure",
+    "MIN_CLOSURE_CABLES",
     "RolloutObjective",
+    "check_objective",
+    "closure_measure",
+    "travel_measure",
+    "winch_travel",
     "cone_target",
     "target_rollout",
     "structure_matrices",
@@ -99,22 +105,26 @@ class Target:
       `w0 = ((lam0 phi - beta) mod 2 pi) + 2 pi n0` from the geometry at `R[0]` (the same rule
       as `wrapjax.initial_state(robot, R[0], lam0, n0)`);
     * cables with `lam0 = 0`: free if the straight cable clears the link at `R[0]`; otherwise
-      they start wrapped the short way round, as `wrapjax.rollout` would make a free cable do.
+      they start wrapped the short way round (`lam = sign(phi)`, `w = |phi| - beta`, n = 0),
+      as `wrapjax.rollout` would make a free cable do. This is the rule of the workspace's
+      home state (`wrapjax.workspace`), applied at `R[0]` to the current design.
+    * `lam0=None`: that second rule for every cable, for a robot with any number of cables
+      (the target is then not tied to a cable count).
 
     The state is then carried along `R` by `wrapjax.rollout` with `substeps`.
 
     Attributes:
         R: (T, 3, 3) link-to-world rotations (NumPy float64).
-        lam0: (m,) int directions at `R[0]`.
-        n0: (m,) int revolution counts at `R[0]`.
+        lam0: (m,) int directions at `R[0]`, or None (every cable by the free rule).
+        n0: (m,) int revolution counts at `R[0]` (None: zeros).
         substeps: sub-steps of the rollout's branch choice.
         max_step_rad: see `wrapjax.rollout`.
         name: a label for reports.
     """
 
     R: np.ndarray
-    lam0: np.ndarray
-    n0: np.ndarray
+    lam0: np.ndarray | None
+    n0: np.ndarray | None = None
     substeps: int = 1
     max_step_rad: float = DEFAULT_MAX_STEP_RAD
     name: str = "target"
@@ -122,6 +132,16 @@ class Target:
     def __post_init__(self):
         R = np.asarray(self.R, dtype=np.float64)
         validate_rotations(R, name="Target.R")
+        if R.ndim != 3 or R.shape[0] < 1:
+            raise ValueError(f"Target.R: expected shape (T, 3, 3) with T >= 1, got {R.shape}")
+        if not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ValueError(f"Target.substeps: expected an integer >= 1, got {self.substeps!r}")
+        object.__setattr__(self, "R", R)
+        if self.lam0 is None:
+            if self.n0 is not None and np.any(np.asarray(self.n0) != 0):
+                raise ValueError("Target.n0: must be None (or 0) when lam0 is None (free rule)")
+            object.__setattr__(self, "n0", None)
+            return
         lam0 = np.asarray(self.lam0)
         n0 = np.zeros_like(lam0) if self.n0 is None else np.asarray(self.n0)
         if lam0.ndim != 1 or not np.all(np.isin(lam0, (-1, 0, 1))):
@@ -130,16 +150,13 @@ class Target:
             raise ValueError(f"Target.n0: expected ({lam0.size},) integers >= 0, got {n0!r}")
         if np.any((lam0 == 0) & (n0 != 0)):
             raise ValueError("Target.n0: must be 0 where lam0 = 0 (free cable)")
-        if not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ValueError(f"Target.substeps: expected an integer >= 1, got {self.substeps!r}")
-        object.__setattr__(self, "R", R)
         object.__setattr__(self, "lam0", lam0.astype(np.int32))
         object.__setattr__(self, "n0", n0.astype(np.int32))
 
     @property
-    def m(self) -> int:
-        """Number of cables."""
-        return int(self.lam0.size)
+    def m(self) -> int | None:
+        """Number of cables (None when `lam0` is None: any number)."""
+        return None if self.lam0 is None else int(self.lam0.size)
 
     @classmethod
     def from_state(cls, R: Any, state: WrapState, **kw: Any) -> Target:
@@ -149,11 +166,23 @@ class Target:
         """
         return cls(R=np.asarray(R), lam0=np.asarray(state.lam), n0=np.asarray(state.n), **kw)
 
+    def rule(self, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+        """`(lam0, n0)` for `robot`, (m,) int each (zeros for the free rule).
+
+        Raises:
+            ValueError: when the target was made for another number of cables.
+        """
+        m = int(robot.P.shape[0])
+        if self.lam0 is None:
+            return np.zeros(m, np.int32), np.zeros(m, np.int32)
+        if m != self.m:
+            raise ValueError(f"Target: made for {self.m} cables, the robot has {m}")
+        return self.lam0, self.n0
+
     def state0(self, robot: Robot) -> WrapState:
         """The wrap state at `R[0]` for `robot` by the rule above (jittable, no gradient)."""
-        if robot.P.shape[0] != self.m:
-            raise ValueError(f"Target: made for {self.m} cables, the robot has {robot.P.shape[0]}")
-        return _rule_state0(robot, self.R[0], self.lam0, self.n0)
+        lam0, n0 = self.rule(robot)
+        return _rule_state0(robot, self.R[0], lam0, n0)
 
 
 def _rule_state0(robot: Robot, R0: Any, lam0: Any, n0: Any) -> WrapState:
@@ -175,9 +204,11 @@ def _rule_state0(robot: Robot, R0: Any, lam0: Any, n0: Any) -> WrapState:
 def cone_target(
     tilt_deg: float = 45.0,
     *,
+    robot: Robot | None = None,
+    state: WrapState | None = None,
     count: int = 121,
     sweep_deg: float = 360.0,
-    lam0: Any = (-1, 0, 1, 0),
+    lam0: Any = None,
     n0: Any = None,
     spin: bool = False,
     substeps: int = 1,
@@ -188,24 +219,58 @@ def cone_target(
     axis, so wraps do not accumulate), or `Rz(psi) Ry(tilt)` with `spin=True` (like the paper's
     trajectory 2), for `psi` from 0 to `sweep_deg`.
 
+    The wrap state at the first pose `R[0] = Ry(tilt)` (see `Target`):
+
+    * by default (no `state`, no `lam0`): derived from each design as the workspace derives its
+      home state: free where the straight cable clears the link, else wrapped the short way
+      round, n = 0. Nothing here is specific to one robot or one number of cables; `robot`
+      only ties the target to that robot's cable count.
+    * `state`: the directions and revolution counts of a `WrapState` at `R[0]` (e.g.
+      `wrapjax.initial_state(robot, R[0], lam)`, or what a robot file gives).
+    * `lam0`, `n0`: explicit directions and counts (e.g. the paper's Table 4 directions,
+      `wrapjax.paper.PAPER_LAM0`, as `paper_task` uses).
+
     Args:
         tilt_deg: cone half-angle, deg.
-        count: number of samples.
+        robot: optional; fixes the target's number of cables to `robot.m`.
+        state: optional `WrapState` (m,) whose `lam` and `n` give the rule.
+        count: number of samples (>= 1).
         sweep_deg: swept angle, deg.
-        lam0, n0: the initial-state rule of `Target` (default: the paper's Table 4 directions,
-            n = 0).
+        lam0, n0: explicit rule (instead of `state`).
         spin: see above.
         substeps: rollout sub-steps.
+
+    Raises:
+        ValueError: both `state` and `lam0`, or a `state` / `lam0` whose cable count differs
+            from `robot`'s.
     """
+    if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+        raise ValueError(f"count: expected an integer >= 1, got {count!r}")
+    if state is not None and (lam0 is not None or n0 is not None):
+        raise ValueError("cone_target: give the initial state as state or as lam0/n0, not both")
+    if state is not None:
+        if not isinstance(state, WrapState):
+            raise TypeError(f"state: expected a wrapjax.WrapState, got {type(state).__name__}")
+        lam0, n0 = np.asarray(state.lam), np.asarray(state.n)
+    elif lam0 is None and n0 is not None:
+        raise ValueError("n0: given without lam0")
+    if robot is not None:
+        if not isinstance(robot, Robot):
+            raise TypeError(f"robot: expected a wrapjax.Robot, got {type(robot).__name__}")
+        if lam0 is None:
+            lam0 = np.zeros(robot.m, np.int32)
+        elif np.size(lam0) != robot.m:
+            src = "state" if state is not None else "lam0"
+            raise ValueError(f"{src}: has {np.size(lam0)} cables, the robot has {robot.m}")
     psi = np.deg2rad(np.linspace(0.0, sweep_deg, count))
     Ry = np.asarray(rot_y(jnp.deg2rad(jnp.asarray(tilt_deg, dtype=jnp.float64))))
     Rz = np.asarray(rot_z(jnp.asarray(psi, dtype=jnp.float64)))
     R = Rz @ Ry if spin else Rz @ Ry @ np.swapaxes(Rz, -1, -2)
-    lam0 = np.asarray(lam0)
     name = f"cone(tilt={tilt_deg:g} deg, sweep={sweep_deg:g} deg{', spin' if spin else ''})"
-    return Target(
-        R=R, lam0=lam0, n0=np.zeros_like(lam0) if n0 is None else n0, substeps=substeps, name=name
-    )
+    if lam0 is not None:
+        lam0 = np.asarray(lam0)
+        n0 = np.zeros_like(lam0) if n0 is None else n0
+    return Target(R=R, lam0=lam0, n0=n0, substeps=substeps, name=name)
 
 
 def target_rollout(robot: Robot, target: Target) -> RolloutOutput:
@@ -214,10 +279,8 @@ def target_rollout(robot: Robot, target: Target) -> RolloutOutput:
     Compiled once per trajectory shape (targets with as many samples share the compiled
     code); inside `jit` / `grad` it is traced like any function.
     """
-    target.state0(robot)  # checks the number of cables
-    return _rollout_arrays_jit(
-        robot, target.R, target.lam0, target.n0, target.substeps, target.max_step_rad
-    )
+    lam0, n0 = target.rule(robot)  # checks the number of cables
+    return _rollout_arrays_jit(robot, target.R, lam0, n0, target.substeps, target.max_step_rad)
 
 
 def _rollout_arrays(
@@ -238,6 +301,61 @@ def structure_matrices(out: RolloutOutput) -> jax.Array:
     return -jnp.swapaxes(out.jacobian, -1, -2)
 
 
+#: Wrench closure of the 3 torques about the joint needs at least 4 cables (as `workspace`).
+MIN_CLOSURE_CABLES = 4
+
+
+def _check_closure_cables(robot: Robot, what: str) -> None:
+    m = int(robot.P.shape[0])
+    if m < MIN_CLOSURE_CABLES:
+        raise ValueError(
+            f"robot.P: {what} needs wrench closure of 3 torques, which needs "
+            f"m >= {MIN_CLOSURE_CABLES} cables, got {m}"
+        )
+
+
+class Measure(NamedTuple):
+    """An exact (non-smooth, NumPy) measure of a design: what a design is judged by.
+
+    Attributes:
+        name: a label for reports (e.g. "wrench_closure_fraction").
+        fn: `robot -> float`, evaluated outside `jit`.
+        higher_is_better: True for a fraction served, False for a cost.
+        samples: the number of target poses it is taken over (for reports), or None.
+    """
+
+    name: str
+    fn: Callable[[Robot], float]
+    higher_is_better: bool = True
+    samples: int | None = None
+
+    def __call__(self, robot: Robot) -> float:
+        return float(self.fn(robot))
+
+
+def closure_measure(target: Target, **kw: Any) -> Measure:
+    """The exact wrench-closure fraction of `target`'s poses (`closure_fraction`), higher better."""
+    return Measure(
+        "wrench_closure_fraction",
+        lambda robot: closure_fraction(robot, target, **kw),
+        True,
+        int(target.R.shape[0]),
+    )
+
+
+def winch_travel(robot: Robot, target: Target) -> float:
+    """Exact total winch travel along `target`: sum over cables of max - min length (NumPy)."""
+    length = np.asarray(_target_rollout_jit(robot, target).length, dtype=np.float64)
+    return float(np.sum(length.max(axis=0) - length.min(axis=0)))
+
+
+def travel_measure(target: Target) -> Measure:
+    """The exact winch travel (`winch_travel`), lower better."""
+    return Measure(
+        "winch_travel", lambda robot: winch_travel(robot, target), False, int(target.R.shape[0])
+    )
+
+
 class RolloutObjective:
     """An objective computed from one rollout along a target: `robot -> scalar`.
 
@@ -248,20 +366,49 @@ class RolloutObjective:
         target: the `Target`.
         from_rollout: `(robot, RolloutOutput) -> scalar`.
         name: a label.
+        min_cables: the fewest cables the objective is defined for (checked by `check`).
+        measure: the exact `Measure` that judges designs for this objective (used by
+            `optimize` to pick the best iterate), or None.
     """
 
     def __init__(
-        self, target: Target, from_rollout: Callable[[Robot, RolloutOutput], jax.Array], name: str
+        self,
+        target: Target,
+        from_rollout: Callable[[Robot, RolloutOutput], jax.Array],
+        name: str,
+        *,
+        min_cables: int = 1,
+        measure: Measure | None = None,
     ):
         self.target = target
-        self.from_rollout = from_rollout
+        self._from_rollout = from_rollout
         self.name = name
+        self.min_cables = min_cables
+        self.measure = measure
+
+    def check(self, robot: Robot) -> None:
+        """Raises ValueError when `robot` does not fit (cable count); static, before tracing."""
+        self.target.rule(robot)
+        if self.min_cables >= MIN_CLOSURE_CABLES:
+            _check_closure_cables(robot, f"the objective {self.name}")
+
+    def from_rollout(self, robot: Robot, out: RolloutOutput) -> jax.Array:
+        self.check(robot)
+        return self._from_rollout(robot, out)
 
     def __call__(self, robot: Robot) -> jax.Array:
-        return self.from_rollout(robot, target_rollout(robot, self.target))
+        self.check(robot)
+        return self._from_rollout(robot, target_rollout(robot, self.target))
 
     def __repr__(self) -> str:
         return f"RolloutObjective({self.name}, target={self.target.name})"
+
+
+def check_objective(objective: Callable[[Robot], jax.Array], robot: Robot) -> None:
+    """Runs the static checks of an objective (a `RolloutObjective`, a `weighted_sum`)."""
+    check = getattr(objective, "check", None)
+    if callable(check):
+        check(robot)
 
 
 def _null_tension(W: jax.Array, eps: float) -> jax.Array:
@@ -337,7 +484,13 @@ def closure_objective(
             return -_softmin(q, softness)
         return jnp.mean(softness * jax.nn.softplus((margin - q) / softness))
 
-    return RolloutObjective(target, from_rollout, f"closure[{reduce}]")
+    return RolloutObjective(
+        target,
+        from_rollout,
+        f"closure[{reduce}]",
+        min_cables=MIN_CLOSURE_CABLES,
+        measure=closure_measure(target),
+    )
 
 
 def tension_spread_objective(target: Target, *, eps: float = 1e-9) -> Objective:
@@ -357,7 +510,13 @@ def tension_spread_objective(target: Target, *, eps: float = 1e-9) -> Objective:
         ok = jnp.all(out.valid, axis=-1)
         return jnp.sum(jnp.where(ok, spread, 0.0)) / jnp.maximum(jnp.sum(ok), 1)
 
-    return RolloutObjective(target, from_rollout, "tension_spread")
+    return RolloutObjective(
+        target,
+        from_rollout,
+        "tension_spread",
+        min_cables=MIN_CLOSURE_CABLES,
+        measure=closure_measure(target),
+    )
 
 
 def winch_travel_objective(target: Target, *, temperature: float = 0.01) -> Objective:
@@ -374,7 +533,7 @@ def winch_travel_objective(target: Target, *, temperature: float = 0.01) -> Obje
         rng = _softmax(length, tau, axis=0) - _softmin(length, tau, axis=0)
         return jnp.sum(rng)
 
-    return RolloutObjective(target, from_rollout, "winch_travel")
+    return RolloutObjective(target, from_rollout, "winch_travel", measure=travel_measure(target))
 
 
 def box_penalty(lo: Any = None, hi: Any = None, field: str = "P") -> Objective:
@@ -406,17 +565,18 @@ def height_penalty(h_min: float | None = 0.0, h_max: float | None = None) -> Obj
     return objective
 
 
-def weighted_sum(terms: Sequence[tuple[float, Objective]]) -> Objective:
-    """The objective `sum_k weight_k * objective_k(robot)` of `(weight, objective)` pairs.
+class _WeightedSum:
+    def __init__(self, terms: tuple):
+        self.terms = terms
 
-    Terms that are `RolloutObjective`s of the same `Target` share one rollout.
-    """
-    terms = tuple(terms)
+    def check(self, robot: Robot) -> None:
+        for _, f in self.terms:
+            check_objective(f, robot)
 
-    def objective(robot: Robot) -> jax.Array:
+    def __call__(self, robot: Robot) -> jax.Array:
         outs: dict[int, RolloutOutput] = {}
         total = jnp.zeros((), dtype=robot.P.dtype)
-        for w, f in terms:
+        for w, f in self.terms:
             if isinstance(f, RolloutObjective):
                 key = id(f.target)
                 if key not in outs:
@@ -426,7 +586,15 @@ def weighted_sum(terms: Sequence[tuple[float, Objective]]) -> Objective:
                 total = total + w * f(robot)
         return total
 
-    return objective
+
+def weighted_sum(terms: Sequence[tuple[float, Objective]]) -> Objective:
+    """The objective `sum_k weight_k * objective_k(robot)` of `(weight, objective)` pairs.
+
+    Terms that are `RolloutObjective`s of the same `Target` share one rollout. The result has
+    no `measure` of its own (`optimize` then judges iterates by the objective itself unless
+    it is given one).
+    """
+    return _WeightedSum(tuple(terms))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -467,10 +635,51 @@ def _wc_lp(W: np.ndarray, tension_tol: float) -> bool:
     return bool(res.status == 0 and res.x[-1] > tension_tol)
 
 
+def _wc_lp_batch(Ws: np.ndarray, tension_tol: float) -> np.ndarray:
+    """`_wc_lp` of K structure matrices (K, 3, m) as one separable linear programme.
+
+    The K problems share no variable, so maximising the sum of their objectives maximises
+    each one (any optimum of the sum is an optimum of every block). Falls back to one LP per
+    matrix if the joint problem is not solved (e.g. a block is infeasible).
+    """
+    K, _, m = Ws.shape
+    if K == 0:
+        return np.zeros(0, dtype=bool)
+    try:
+        from scipy import sparse
+        from scipy.optimize import linprog
+    except ImportError as exc:  # pragma: no cover
+        raise ImportError(
+            "the wrench-closure test needs scipy for robots with m != 4 cables"
+        ) from exc
+    nv = m + 1
+    c = np.zeros(K * nv)
+    c[m::nv] = -1.0
+    blk_eq = [
+        sparse.csr_matrix(np.vstack([np.hstack([W, np.zeros((3, 1))]), [1.0] * m + [0.0]]))
+        for W in Ws
+    ]
+    A_eq = sparse.block_diag(blk_eq, format="csr")
+    b_eq = np.tile([0.0, 0.0, 0.0, 1.0], K)
+    ub = sparse.csr_matrix(np.hstack([-np.eye(m), np.ones((m, 1))]))
+    A_ub = sparse.block_diag([ub] * K, format="csr")
+    bounds = ([(None, None)] * m + [(None, 1.0)]) * K
+    res = linprog(
+        c, A_ub=A_ub, b_ub=np.zeros(K * m), A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs"
+    )
+    if res.status != 0:
+        return np.array([_wc_lp(W, tension_tol) for W in Ws])
+    return res.x[m::nv] > tension_tol
+
+
+def _rank3(W: np.ndarray, rank_tol: float) -> bool:
+    sv = np.linalg.svd(W, compute_uv=False)
+    return not (sv.size < 3 or sv[2] <= rank_tol * max(sv[0], 1e-300))
+
+
 def _wc_one(W: np.ndarray, rank_tol: float, tension_tol: float) -> bool:
     """Exact wrench-closure test of one structure matrix (3, m)."""
-    sv = np.linalg.svd(W, compute_uv=False)
-    if sv.size < 3 or sv[2] <= rank_tol * max(sv[0], 1e-300):
+    if not _rank3(W, rank_tol):
         return False
     if W.shape[1] == 4:
         return _wc_null(W, tension_tol)
@@ -485,14 +694,24 @@ def wrench_closure_mask(
     A sample is WC when every cable is valid there, `W` has rank 3 (smallest singular value
     above `rank_tol` times the largest) and a tension vector with `W T = 0`, `sum T = 1`,
     `min T > tension_tol` exists (for m = 4 from the one-dimensional null space; otherwise by
-    a linear programme, `scipy.optimize.linprog`, which must then be installed).
+    a linear programme, `scipy.optimize.linprog`, which must then be installed; all samples
+    in one separable programme).
+
+    Raises:
+        ValueError: for a robot with fewer than 4 cables (no wrench closure of 3 torques).
     """
+    _check_closure_cables(robot, "the wrench-closure measure")
     out = _target_rollout_jit(robot, target)
     W = np.asarray(structure_matrices(out), dtype=np.float64)
     valid = np.asarray(jnp.all(out.valid, axis=-1))
-    return np.array(
-        [bool(v) and _wc_one(w, rank_tol, tension_tol) for w, v in zip(W, valid, strict=True)]
-    )
+    cand = np.array([bool(v) and _rank3(w, rank_tol) for w, v in zip(W, valid, strict=True)])
+    mask = np.zeros(W.shape[0], dtype=bool)
+    idx = np.flatnonzero(cand)
+    if W.shape[-1] == 4:
+        mask[idx] = [_wc_null(W[i], tension_tol) for i in idx]
+    else:
+        mask[idx] = _wc_lp_batch(W[idx], tension_tol)
+    return mask
 
 
 def closure_fraction(robot: Robot, target: Target, **kw: Any) -> float:

@@ -30,3 +30,12 @@ def safe_norm_components(*v: jax.Array) -> jax.Array:
 # max |R^T R - I| and |det R - 1| are within this tolerance, then projected onto SO(3).
 QUATERNION_MIN_NORM = 1e-12
 TRAJECTORY_MATRIX_TOL = 1e-4
+
+# Pose from lengths (wrapjax/_src/pose.py): Levenberg-Marquardt damping (relative to the mean
+# eigenvalue of J^T J), its range, the largest rotation per step (rad), and the step norm below
+# which the undamped Gauss-Newton step ends the iteration, as a multiple of sqrt(eps).
+POSE_DAMPING_INIT = 1e-4
+POSE_DAMPING_MIN = 1e-12
+POSE_DAMPING_MAX = 1e8
+POSE_MAX_STEP_RAD = 0.5
+POSE_STEP_TOL_FACTOR = 0.01

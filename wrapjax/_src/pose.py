@@ -1,0 +1,951 @@
+"""Pose from measured cable lengths: forward kinematics with the wrap state (link robot).
+
+Given the measured lengths `L (m,)` of a `Robot`'s cables and a wrap state, find the link
+rotation `R` whose cable lengths match, by a damped Gauss-Newton (Levenberg-Marquardt)
+iteration on SO(3) with the closed-form length Jacobian `J_i = -(B_i x u_i)` (model.md
+section 4): `d L = J delta` for the world-frame perturbation `R <- expm(hat(delta)) R`.
+
+Three layers:
+
+* `pose_from_lengths`: one pose (pure, fixed shapes, `jit`/`vmap`-able; a fixed number of
+  iterations, frozen once converged);
+* `track`: a `lax.scan` along a sequence of length samples that warm-starts every sample from
+  the previous estimate and carries the wrap state with the rollout's rules (the same
+  `wrap_transition`, the same step certificate), so its `(lam, n)` sequence is that of
+  `rollout` along the estimated poses;
+* `identify_state`: the start-up problem, when neither the pose nor the wrap state is known:
+  every branch `lam in {-1, 0, +1}^m`, `n <= n_max` is solved from several starting poses and
+  the candidates are ranked by residual; `separating_motion` finds a small known motion whose
+  predicted length changes tell the indistinguishable candidates apart, `resolve_state` picks
+  the candidate that matches the lengths measured after it.
+
+Gradients of the estimate with respect to the lengths and the robot's parameters follow from
+the implicit function theorem at the solution (`jax.lax.custom_root` on the stationarity
+condition of the least-squares cost, with the branch held), not by differentiating through
+the iterations.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wrapjax._src.kernels.link_geometry import CableGeometry
+from wrapjax._src.kernels.link_wrap import wrap_transition
+from wrapjax._src.numerics import (
+    POSE_DAMPING_INIT,
+    POSE_DAMPING_MAX,
+    POSE_DAMPING_MIN,
+    POSE_MAX_STEP_RAD,
+    POSE_STEP_TOL_FACTOR,
+)
+from wrapjax._src.robot import Robot
+from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, _kinematics_all, step_bound
+from wrapjax._src.rotations import rot_z, validate_rotations
+from wrapjax._src.state import WrapState, cable_geometries
+
+__all__ = [
+    "PoseEstimate",
+    "TrackOutput",
+    "StateCandidate",
+    "StateIdentification",
+    "SeparatingMotion",
+    "PoseInputError",
+    "pose_from_lengths",
+    "track",
+    "identify_state",
+    "separating_motion",
+    "resolve_state",
+    "expm_so3",
+    "log_so3",
+]
+
+DEFAULT_ITERATIONS = 30
+
+
+class PoseInputError(ValueError):
+    """Bad input to the pose estimator; names the argument (`.key`) and, where one is at
+    fault, the cable (`.cable`, 0-based; messages say `cable {cable + 1}`) or sample."""
+
+    def __init__(self, message: str, *, key: str | None = None, cable: int | None = None):
+        super().__init__(message)
+        self.key = key
+        self.cable = cable
+
+
+class PoseEstimate(NamedTuple):
+    """The rotation that reproduces measured cable lengths, with its quality.
+
+    Attributes:
+        R: (3, 3) link-to-world rotation (differentiable w.r.t. lengths and robot).
+        residual: () RMS of the length errors `model - measured`, length unit.
+        errors: (m,) length errors `model - measured` at `R`, length unit.
+        iterations: () int32 iterations used before convergence (or the budget).
+        converged: () bool: the iteration reached a stationary point, the residual is within
+            `residual_tol` and every cable's path is valid there.
+        condition: () ratio of the largest to the smallest singular value of the (m, 3)
+            length Jacobian at `R` (large: a direction of rotation barely changes any length,
+            e.g. the spin about the link axis while every cable is straight); inf if singular.
+        covariance: (3, 3) covariance of the rotation error `e` (rad^2), `R = expm(hat(e))
+            R_true`, world frame, for independent length noise of standard deviation
+            `length_std` (per unit variance when `length_std` is None): `s^2 (J^T J)^-1`.
+        lam: (m,) int32 wrap directions at `R`.
+        n: (m,) int32 revolution counts at `R`.
+        w: (m,) wrap angles at `R`, rad.
+        valid: (m,) bool: each cable's path is inside the model at `R` (base point outside
+            the cylinder, a wrapped cable's wrap angle >= 0, a free cable clear of the link,
+            and, with `transitions=True`, the branch choice certified as in `rollout`).
+    """
+
+    R: jax.Array
+    residual: jax.Array
+    errors: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+    condition: jax.Array
+    covariance: jax.Array
+    lam: jax.Array
+    n: jax.Array
+    w: jax.Array
+    valid: jax.Array
+
+
+class TrackOutput(NamedTuple):
+    """Per-sample pose estimates along a sequence of length samples (T samples, m cables).
+
+    Attributes:
+        R: (T, 3, 3) estimated link-to-world rotations.
+        residual: (T,) RMS length error, length unit.
+        converged: (T,) bool (see `PoseEstimate.converged`).
+        iterations: (T,) int32.
+        condition: (T,) condition number of the length Jacobian.
+        lam: (T, m) int32 wrap directions (carried as in `rollout`).
+        n: (T, m) int32 revolution counts.
+        wrap_angle: (T, m) wrap angles, rad.
+        valid: (T, m) bool: the state is trustworthy (as `rollout`'s `valid`: once a branch
+            choice could not be certified it stays False for that cable).
+        ambiguous: (T, m) bool: the step into this sample could not be certified (the first
+            sample where `valid` falls).
+    """
+
+    R: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+    condition: jax.Array
+    lam: jax.Array
+    n: jax.Array
+    wrap_angle: jax.Array
+    valid: jax.Array
+    ambiguous: jax.Array
+
+
+# --------------------------------------------------------------------------------------------
+# SO(3) helpers
+
+
+def _hat(v: jax.Array) -> jax.Array:
+    z = jnp.zeros_like(v[..., 0])
+    return jnp.stack(
+        [
+            jnp.stack([z, -v[..., 2], v[..., 1]], -1),
+            jnp.stack([v[..., 2], z, -v[..., 0]], -1),
+            jnp.stack([-v[..., 1], v[..., 0], z], -1),
+        ],
+        -2,
+    )
+
+
+def expm_so3(delta: jax.Array) -> jax.Array:
+    """Rotation (..., 3, 3) `expm(hat(delta))` of rotation vectors (..., 3), rad (Rodrigues).
+
+    Finite with finite gradients at `delta = 0` (series below 1e-4 rad).
+    """
+    th2 = jnp.sum(delta * delta, axis=-1)
+    small = th2 < 1e-8
+    th2_s = jnp.where(small, 1.0, th2)
+    th = jnp.sqrt(th2_s)
+    A = jnp.where(small, 1.0 - th2 / 6.0, jnp.sin(th) / th)
+    Bc = jnp.where(small, 0.5 - th2 / 24.0, (1.0 - jnp.cos(th)) / th2_s)
+    K = _hat(delta)
+    eye = jnp.eye(3, dtype=delta.dtype)
+    return eye + A[..., None, None] * K + Bc[..., None, None] * (K @ K)
+
+
+def log_so3(R: jax.Array) -> jax.Array:
+    """Rotation vector (..., 3), rad, of rotations (..., 3, 3): `expm_so3(log_so3(R)) = R`.
+
+    Accurate for angles below pi - 1e-3 (the use here: small errors between estimates).
+    """
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    th = jnp.arccos(c)
+    v = jnp.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        -1,
+    )
+    s = jnp.sin(th)
+    small = th < 1e-6
+    f = jnp.where(small, 0.5 + th * th / 12.0, th / (2.0 * jnp.where(small, 1.0, s)))
+    return f[..., None] * v
+
+
+def _orthonormalize(R: jax.Array) -> jax.Array:
+    """One Newton step of the polar projection (removes accumulated rounding)."""
+    return 1.5 * R - 0.5 * R @ jnp.swapaxes(R, -1, -2) @ R
+
+
+# --------------------------------------------------------------------------------------------
+# The length model at one pose for a state rule
+
+
+class _Eval(NamedTuple):
+    length: jax.Array  # (m,)
+    jac: jax.Array  # (m, 3)
+    lam: jax.Array
+    w: jax.Array
+    geom: CableGeometry  # (m,) fields
+    valid: jax.Array  # (m,)
+    ambiguous: jax.Array  # (m,) transition flagged (transitions mode)
+
+
+def _evaluate(robot: Robot, R, ref: WrapState, phi_ref, transitions: bool, max_step_rad) -> _Eval:
+    """Lengths and Jacobian at R (3, 3), the state at R given by the rule.
+
+    transitions=False: each cable's `lam` held, branch nearest `ref.w`.
+    transitions=True: the state at R is `wrap_transition` from `ref` (the state at a pose
+    where phi was `phi_ref`), exactly as a rollout step from that pose to R.
+    """
+    Rb = R[None]
+    g = cable_geometries(robot, Rb)
+    g1 = jax.tree_util.tree_map(lambda x: x[0], g)
+    if transitions:
+        tr = wrap_transition(ref.lam, ref.w, g1.phi, g1.beta, max_step_rad, phi_prev=phi_ref)
+        lam, w_state, amb = tr.lam, tr.w, tr.ambiguous
+    else:
+        lam, w_state = ref.lam, ref.w
+        amb = jnp.zeros(lam.shape, bool)
+    length, w, _, _, _, jac = _kinematics_all(robot, Rb, g, lam[None], w_state[None])
+    length, w, jac = length[0], w[0], jac[0]
+    straight_ok = (lam != 0) | (jnp.abs(g1.phi) <= g1.beta)
+    valid = g1.outside & straight_ok & ((lam == 0) | (w >= 0))
+    return _Eval(length, jac, lam, w, g1, valid, amb)
+
+
+def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterations, xtol):
+    """Fixed-count Levenberg-Marquardt on SO(3); returns (R, _Eval, iterations, stationary)."""
+    dtype = L_meas.dtype
+    e0 = _evaluate(robot, R0, ref, phi_ref, transitions, max_step_rad)
+    big = jnp.asarray(jnp.finfo(dtype).max / 4, dtype)
+
+    def cost_of(e):
+        r = e.length - L_meas
+        c = jnp.sum(r * r)
+        return jnp.where(jnp.all(e.geom.outside) & jnp.isfinite(c), c, big)
+
+    eye = jnp.eye(3, dtype=dtype)
+    eps = jnp.finfo(dtype).eps
+    floor = (8.0 * eps * jnp.maximum(1.0, jnp.max(jnp.abs(L_meas)))) ** 2 * L_meas.shape[0]
+
+    def body(_, c):
+        R, e, cost, mu, done, it = c
+        r = e.length - L_meas
+        J = e.jac
+        H = J.T @ J
+        grad = J.T @ r
+        scale = jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny
+        # Stationary (to xtol rad) when the undamped Gauss-Newton step is below xtol.
+        gn = jnp.linalg.solve(H + (jnp.finfo(dtype).eps * scale) * eye, grad)
+        # The step is still taken (it leaves an error of order xtol^2); frozen from the next.
+        stationary = (jnp.linalg.norm(gn) <= xtol) | (cost <= floor) | (mu >= POSE_DAMPING_MAX)
+        delta = -jnp.linalg.solve(H + (mu * scale) * eye, grad)
+        dn = jnp.linalg.norm(delta)
+        delta = delta * jnp.minimum(1.0, POSE_MAX_STEP_RAD / jnp.maximum(dn, 1e-300))
+        Rc = _orthonormalize(expm_so3(delta) @ R)
+        ec = _evaluate(robot, Rc, ref, phi_ref, transitions, max_step_rad)
+        costc = cost_of(ec)
+        accept = (costc <= cost) & ~done
+        R = jnp.where(accept, Rc, R)
+        e = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), ec, e)
+        cost = jnp.where(accept, costc, cost)
+        mu = jnp.where(done, mu, jnp.where(accept, mu * 0.1, mu * 10.0))
+        mu = jnp.clip(mu, POSE_DAMPING_MIN, POSE_DAMPING_MAX)
+        it = it + (~done).astype(jnp.int32)
+        return R, e, cost, mu, done | stationary, it
+
+    init = (
+        R0,
+        e0,
+        cost_of(e0),
+        jnp.asarray(POSE_DAMPING_INIT, dtype),
+        jnp.asarray(False),
+        jnp.asarray(0, jnp.int32),
+    )
+    R, e, cost, mu, done, it = jax.lax.fori_loop(0, iterations, body, init)
+    # The last iterate may itself be stationary (the test runs at the start of a step).
+    H = e.jac.T @ e.jac
+    r = e.length - L_meas
+    gn = jnp.linalg.solve(
+        H + (eps * (jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny)) * eye, e.jac.T @ r
+    )
+    done = done | (jnp.linalg.norm(gn) <= xtol) | (cost <= floor)
+    return R, e, it, done
+
+
+def _implicit_R(robot: Robot, L_meas, R_star, lam, w_state):
+    """R_star with the gradient of the least-squares solution (implicit function theorem).
+
+    The branch (lam, w_state) is held; the unknown is the rotation vector `delta` of
+    `expm(hat(delta)) R_star`, the root of the gradient of 1/2 |L(delta) - L_meas|^2.
+    """
+    R_star = jax.lax.stop_gradient(R_star)
+    lam = jax.lax.stop_gradient(lam)
+    w_state = jax.lax.stop_gradient(w_state)
+
+    def cost(delta):
+        Rd = expm_so3(delta) @ R_star
+        g = cable_geometries(robot, Rd[None])
+        length = _kinematics_all(robot, Rd[None], g, lam[None], w_state[None])[0][0]
+        r = length - L_meas
+        return 0.5 * jnp.sum(r * r)
+
+    f = jax.grad(cost)
+
+    def solve(_f, x0):
+        return jnp.zeros_like(x0)
+
+    def tangent_solve(g, y):
+        A = jax.jacfwd(g)(y)
+        reg = jnp.finfo(y.dtype).eps * (jnp.trace(A) + 1.0)
+        return jnp.linalg.solve(A + reg * jnp.eye(3, dtype=y.dtype), y)
+
+    delta = jax.lax.custom_root(f, jnp.zeros(3, R_star.dtype), solve, tangent_solve)
+    return expm_so3(delta) @ R_star
+
+
+def _covariance(J, length_std):
+    H = J.T @ J
+    lam_e, V = jnp.linalg.eigh(H)
+    dtype = J.dtype
+    top = jnp.maximum(lam_e[-1], jnp.finfo(dtype).tiny)
+    guard = top * jnp.finfo(dtype).eps
+    lam_s = jnp.maximum(lam_e, guard)
+    cov = (V / lam_s[None, :]) @ V.T
+    cond = jnp.where(lam_e[0] > guard, jnp.sqrt(top / lam_s[0]), jnp.inf)
+    s2 = 1.0 if length_std is None else jnp.asarray(length_std, dtype) ** 2
+    return cov * s2, cond
+
+
+def _estimate(
+    robot,
+    L_meas,
+    R_guess,
+    ref,
+    phi_ref,
+    *,
+    transitions,
+    max_step_rad,
+    iterations,
+    residual_tol,
+    length_std,
+    xtol,
+):
+    """The traced core of `pose_from_lengths` (inputs already checked and cast)."""
+    robot_ng = jax.lax.stop_gradient(robot)
+    L_ng = jax.lax.stop_gradient(L_meas)
+    R, e, it, stationary = _lm_solve(
+        robot_ng,
+        L_ng,
+        jax.lax.stop_gradient(R_guess),
+        ref,
+        phi_ref,
+        transitions,
+        max_step_rad,
+        iterations,
+        xtol,
+    )
+    R_d = _implicit_R(robot, L_meas, R, e.lam, e.w)
+    g = cable_geometries(robot, R_d[None])
+    length = _kinematics_all(robot, R_d[None], g, e.lam[None], e.w[None])[0][0]
+    errors = length - L_meas
+    residual = jnp.sqrt(jnp.mean(errors * errors))
+    cov, cond = _covariance(e.jac, length_std)
+    valid = e.valid
+    if transitions:
+        valid = valid & ref.ok & ~e.ambiguous
+    converged = stationary & (jax.lax.stop_gradient(residual) <= residual_tol) & jnp.all(valid)
+    n = jnp.floor(e.w / (2 * math.pi)).astype(jnp.int32)
+    n = jnp.where(e.lam == 0, 0, n)
+    return PoseEstimate(R_d, residual, errors, it, converged, cond, cov, e.lam, n, e.w, valid)
+
+
+# --------------------------------------------------------------------------------------------
+# Input checks (before tracing)
+
+
+def _check_robot(robot) -> None:
+    if not isinstance(robot, Robot):
+        raise PoseInputError(
+            f"robot: expected a wrapjax.Robot, got {type(robot).__name__}", key="robot"
+        )
+
+
+def _check_lengths(lengths: Any, m: int, name: str, ndim: int) -> None:
+    shape = np.shape(lengths)
+    want = "(m,)" if ndim == 1 else "(T, m)"
+    if len(shape) != ndim or shape[-1] != m or (ndim == 2 and shape[0] < 1):
+        raise PoseInputError(
+            f"{name}: expected shape {want} with m = {m} cables, got {shape}", key=name
+        )
+    if isinstance(lengths, jax.core.Tracer):
+        return
+    arr = np.asarray(lengths, dtype=np.float64)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        where = f"cable {int(idx[-1]) + 1}" + (f", sample {int(idx[0])}" if ndim == 2 else "")
+        raise PoseInputError(f"{name}: non-finite length ({where})", key=name, cable=int(idx[-1]))
+    neg = arr <= 0
+    if neg.any():
+        idx = np.argwhere(neg)[0]
+        where = f"cable {int(idx[-1]) + 1}" + (f", sample {int(idx[0])}" if ndim == 2 else "")
+        raise PoseInputError(
+            f"{name}: lengths must be > 0, got {arr[tuple(idx)]:.6g} ({where})",
+            key=name,
+            cable=int(idx[-1]),
+        )
+
+
+def _check_state(state, m: int, name: str) -> None:
+    if not isinstance(state, WrapState):
+        raise PoseInputError(
+            f"{name}: expected a wrapjax.WrapState, got {type(state).__name__}", key=name
+        )
+    for f in WrapState._fields:
+        shp = np.shape(getattr(state, f))
+        if shp != (m,):
+            raise PoseInputError(f"{name}.{f}: expected shape ({m},), got {shp}", key=name)
+
+
+def _check_rotation(R: Any, name: str) -> None:
+    shape = np.shape(R)
+    if shape != (3, 3):
+        raise PoseInputError(f"{name}: expected shape (3, 3), got {shape}", key=name)
+    try:
+        validate_rotations(
+            R[None] if isinstance(R, jax.core.Tracer) else np.asarray(R)[None], name=name
+        )
+    except ValueError as exc:
+        raise PoseInputError(str(exc).replace(f"{name}[0]", name), key=name) from exc
+
+
+def _check_options(iterations, residual_tol, length_std) -> None:
+    if not isinstance(iterations, int) or iterations < 1:
+        raise PoseInputError(
+            f"iterations: expected an integer >= 1, got {iterations!r}", key="iterations"
+        )
+    for name, v in (("residual_tol", residual_tol), ("length_std", length_std)):
+        if v is not None and not isinstance(v, jax.core.Tracer):
+            fv = float(v)
+            if not math.isfinite(fv) or fv < 0:
+                raise PoseInputError(f"{name}: expected a finite value >= 0, got {v!r}", key=name)
+
+
+def _defaults(dtype, L, residual_tol, length_std):
+    eps = float(jnp.finfo(dtype).eps)
+    xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)
+    if residual_tol is None:
+        scale = jnp.maximum(1.0, jnp.max(jnp.abs(L)))
+        residual_tol = math.sqrt(eps) * scale
+        if length_std is not None:
+            residual_tol = residual_tol + 3.0 * length_std
+    return xtol, residual_tol
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+
+
+def pose_from_lengths(
+    robot: Robot,
+    lengths: Any,
+    state: WrapState,
+    R_guess: Any,
+    *,
+    transitions: bool = True,
+    iterations: int = DEFAULT_ITERATIONS,
+    residual_tol: Any = None,
+    length_std: Any = None,
+    max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+) -> PoseEstimate:
+    """The link rotation whose cable lengths match `lengths`, from a wrap state and a guess.
+
+    A damped Gauss-Newton (Levenberg-Marquardt) iteration on SO(3) with the closed-form
+    Jacobian `-(B_i x u_i)` (world-frame angular velocity), each step
+    `R <- expm(hat(delta)) R` limited to 0.5 rad; a fixed number of `iterations`, frozen once
+    converged (fixed shapes: works under `jit` and `vmap`).
+
+    Which wrap state the lengths are modelled with:
+
+    * `transitions=True` (default): `state` is the wrap state at `R_guess` (e.g. the previous
+      sample's estimate). The state at each iterate is the one a rollout step from `R_guess`
+      would give (`wrap_transition`: entries, releases and revolutions are followed), and the
+      step is certified as in `rollout`; the estimate's `lam`, `n` are the state at `R`.
+    * `transitions=False`: every cable keeps its `lam`, on the branch of its wrap angle
+      nearest `state.w` (the state describes the estimate itself; used by `identify_state`).
+
+    Args:
+        robot: the robot.
+        lengths: (m,) measured cable lengths, length unit, > 0.
+        state: a `WrapState` (see above).
+        R_guess: (3, 3) link-to-world starting rotation.
+        transitions: see above (static).
+        iterations: iteration budget (static, >= 1).
+        residual_tol: largest RMS length error counted as converged (default
+            `sqrt(eps) max(1, max L)`, plus `3 length_std` when `length_std` is given).
+        length_std: standard deviation of the length noise for the covariance (None: per
+            unit variance).
+        max_step_rad: see `rollout` (the heuristic ambiguity flag of a transition).
+
+    Returns:
+        A `PoseEstimate`. Unreachable or inconsistent lengths give `converged = False` and a
+        large residual (never NaN). `R` is differentiable w.r.t. `lengths` and the robot's
+        parameters (implicit function theorem at the solution, branch held).
+
+    Raises:
+        PoseInputError: (a ValueError) on wrong shapes, non-finite or non-positive lengths,
+            a non-rotation guess, or bad options; it names the argument (and the cable).
+    """
+    _check_robot(robot)
+    m = robot.m
+    _check_lengths(lengths, m, "lengths", 1)
+    _check_state(state, m, "state")
+    _check_rotation(R_guess, "R_guess")
+    _check_options(iterations, residual_tol, length_std)
+    dtype = robot.P.dtype
+    L = jnp.asarray(lengths, dtype)
+    R0 = jnp.asarray(R_guess, dtype)
+    ref = jax.lax.stop_gradient(
+        WrapState(
+            jnp.asarray(state.lam, jnp.int32),
+            jnp.asarray(state.n, jnp.int32),
+            jnp.asarray(state.w, dtype),
+            jnp.asarray(state.ok, bool),
+        )
+    )
+    xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
+    phi_ref = cable_geometries(jax.lax.stop_gradient(robot), R0[None]).phi[0]
+    est = _estimate(
+        robot,
+        L,
+        R0,
+        ref,
+        phi_ref,
+        transitions=transitions,
+        max_step_rad=max_step_rad,
+        iterations=iterations,
+        residual_tol=rtol,
+        length_std=length_std,
+        xtol=xtol,
+    )
+    if transitions:
+        cert = _certified(jax.lax.stop_gradient(robot), R0, jax.lax.stop_gradient(est.R), ref)
+        est = est._replace(valid=est.valid & cert, converged=est.converged & jnp.all(cert))
+    return est
+
+
+def _certified(robot, R_prev, R_new, ref: WrapState):
+    """The rollout's certificate of the step R_prev -> R_new, (m,) bool."""
+    Rs = jnp.stack([R_prev, R_new])
+    g = cable_geometries(robot, Rs)
+    b = step_bound(robot, Rs, g)
+    wrapped = b.exists[1] & (b.wrap_rad[1] < math.pi)
+    free = b.exists[1] & (b.phi_rad[1] < math.pi)
+    return jnp.where(ref.lam != 0, wrapped, free)
+
+
+def track(
+    robot: Robot,
+    L: Any,
+    state0: WrapState,
+    R0: Any,
+    *,
+    iterations: int = DEFAULT_ITERATIONS,
+    residual_tol: Any = None,
+    length_std: Any = None,
+    max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+) -> tuple[WrapState, TrackOutput]:
+    """Pose estimates along a sequence of length samples, carrying the wrap state.
+
+    A `lax.scan` over samples: sample `t` is solved by `pose_from_lengths(...,
+    transitions=True)` from the previous estimate (sample 0: from `R0`) with the state after
+    the previous sample, so the wrap state is carried with exactly the rollout's rules (a
+    state change found between samples is applied; a step whose branch choice cannot be
+    certified is flagged in `ambiguous` and `valid` stays False for that cable from then on).
+    Works under `jit` and `vmap`; the estimates are differentiable (per sample, implicit
+    function theorem; the carried state and the warm start carry no gradient).
+
+    Args:
+        robot: the robot.
+        L: (T, m) measured lengths, one sample a row, length unit.
+        state0: the wrap state at `R0`.
+        R0: (3, 3) link-to-world rotation at (or just before) the first sample.
+        iterations, residual_tol, length_std, max_step_rad: see `pose_from_lengths`.
+
+    Returns:
+        `(state_T, out)`: the state after the last sample and the per-sample `TrackOutput`.
+
+    Raises:
+        PoseInputError: on bad input (named), before tracing.
+    """
+    _check_robot(robot)
+    m = robot.m
+    _check_lengths(L, m, "L", 2)
+    _check_state(state0, m, "state0")
+    _check_rotation(R0, "R0")
+    _check_options(iterations, residual_tol, length_std)
+    dtype = robot.P.dtype
+    L = jnp.asarray(L, dtype)
+    R0 = jnp.asarray(R0, dtype)
+    s0 = jax.lax.stop_gradient(
+        WrapState(
+            jnp.asarray(state0.lam, jnp.int32),
+            jnp.asarray(state0.n, jnp.int32),
+            jnp.asarray(state0.w, dtype),
+            jnp.asarray(state0.ok, bool),
+        )
+    )
+    robot_ng = jax.lax.stop_gradient(robot)
+    eps = float(jnp.finfo(dtype).eps)
+    xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)
+    if residual_tol is None:
+        rtol_all = math.sqrt(eps) * jnp.maximum(1.0, jnp.max(jnp.abs(L), axis=1))
+        if length_std is not None:
+            rtol_all = rtol_all + 3.0 * length_std
+    else:
+        rtol_all = jnp.broadcast_to(jnp.asarray(residual_tol, dtype), L.shape[:1])
+
+    def body(carry, xs):
+        s, R_prev = carry
+        L_t, rtol_t = xs
+        phi_ref = cable_geometries(robot_ng, jax.lax.stop_gradient(R_prev)[None]).phi[0]
+        est = _estimate(
+            robot,
+            L_t,
+            R_prev,
+            s,
+            phi_ref,
+            transitions=True,
+            max_step_rad=max_step_rad,
+            iterations=iterations,
+            residual_tol=rtol_t,
+            length_std=length_std,
+            xtol=xtol,
+        )
+        R_new = jax.lax.stop_gradient(est.R)
+        cert = _certified(robot_ng, jax.lax.stop_gradient(R_prev), R_new, s)
+        geom_ok = est.valid  # includes s.ok and the transition's own flag
+        new_ok = geom_ok & cert
+        new_s = WrapState(est.lam, est.n, jax.lax.stop_gradient(est.w), new_ok)
+        ambiguous = s.ok & ~new_ok
+        conv = est.converged & jnp.all(cert)
+        out = (est.R, est.residual, conv, est.iterations, est.condition, est.lam, est.n, est.w)
+        return (new_s, R_new), (*out, new_ok, ambiguous)
+
+    (state_T, _), ys = jax.lax.scan(body, (s0, R0), (L, rtol_all))
+    return state_T, TrackOutput(*ys)
+
+
+# --------------------------------------------------------------------------------------------
+# Start-up identification
+
+
+class StateCandidate(NamedTuple):
+    """One wrap state and pose that (more or less) reproduces the lengths.
+
+    Attributes:
+        lam: (m,) int wrap directions.
+        n: (m,) int revolution counts.
+        R: (3, 3) link-to-world rotation.
+        residual: RMS length error, length unit.
+        fits: the residual is within the tolerance (the lengths cannot reject this one).
+        condition: condition number of the length Jacobian at `R`.
+    """
+
+    lam: np.ndarray
+    n: np.ndarray
+    R: np.ndarray
+    residual: float
+    fits: bool
+    condition: float
+
+
+class StateIdentification(NamedTuple):
+    """Result of `identify_state`.
+
+    Attributes:
+        candidates: tuple of `StateCandidate`, best (smallest residual) first; distinct
+            (lam, n, R) only.
+        indistinguishable: how many leading candidates fit the lengths (`fits`); 1 means the
+            state is identified from the lengths alone, more means a known motion is needed
+            (see `separating_motion`), 0 means no branch fits.
+        statement: a plain-language summary of the above.
+    """
+
+    candidates: tuple
+    indistinguishable: int
+    statement: str
+
+
+def _default_starts(count_azimuth=6, tilts_deg=(0.0, 35.0, 70.0), spins=4) -> np.ndarray:
+    """Starting rotations Rz(az) Ry(tilt) Rz(spin) spread over SO(3), (K, 3, 3) NumPy."""
+    out = []
+    for tilt in tilts_deg:
+        azs = [0.0] if tilt == 0.0 else np.arange(count_azimuth) * 360.0 / count_azimuth
+        for az in azs:
+            for k in range(spins):
+                sp = k * 360.0 / spins
+                a, t, s = np.deg2rad([az, tilt, sp])
+                Rz1 = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+                Ry = np.array([[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]])
+                Rz2 = np.array([[np.cos(s), -np.sin(s), 0], [np.sin(s), np.cos(s), 0], [0, 0, 1]])
+                out.append(Rz1 @ Ry @ Rz2)
+    return np.stack(out)
+
+
+def _branches(m: int, n_max: int) -> tuple[np.ndarray, np.ndarray]:
+    lams, ns = [], []
+    per = [(0, 0)] + [(s, k) for s in (-1, 1) for k in range(n_max + 1)]
+    for combo in itertools.product(per, repeat=m):
+        lams.append([c[0] for c in combo])
+        ns.append([c[1] for c in combo])
+    return np.asarray(lams, np.int32), np.asarray(ns, np.int32)
+
+
+def _branch_state(robot_ng, R, lam, n):
+    """WrapState (lam, n) at R: w = ((lam phi - beta) mod 2 pi) + 2 pi n (0 where free)."""
+    g = cable_geometries(robot_ng, R[None])
+    raw = lam.astype(R.dtype) * g.phi[0] - g.beta[0]
+    w = jnp.where(lam == 0, 0.0, jnp.remainder(raw, 2 * math.pi) + 2 * math.pi * n)
+    return WrapState(lam, n, w, jnp.ones(lam.shape, bool))
+
+
+def identify_state(
+    robot: Robot,
+    lengths: Any,
+    *,
+    n_max: int = 1,
+    starts: Any = None,
+    iterations: int = 40,
+    residual_tol: Any = None,
+    length_std: Any = None,
+    max_candidates: int = 20,
+    dedupe_rad: float = 1e-6,
+) -> StateIdentification:
+    """The wrap state and pose from lengths alone (the robot just switched on).
+
+    Every branch `lam in {-1, 0, +1}^m` with `n in {0, .., n_max}` for each wrapped cable is
+    solved by `pose_from_lengths(..., transitions=False)` from every starting rotation
+    (default: 25 rotations `Rz(azimuth) Ry(tilt) Rz(spin)` spread over SO(3)); candidates whose
+    paths are inside the model are kept, identical ones (same lam, n and rotation within
+    `dedupe_rad`) merged, and the rest ranked by residual. The lengths alone cannot tell apart
+    the candidates that fit (`fits`): e.g. at a pose where a cable's base point is seen straight
+    along its attachment direction (phi = 0), wrapping it either way round by the same angle
+    gives the same length. `separating_motion` gives a small known motion that separates them.
+
+    Args:
+        robot: the robot.
+        lengths: (m,) measured lengths.
+        n_max: largest revolution count tried per wrapped cable.
+        starts: optional (K, 3, 3) starting rotations.
+        iterations: iteration budget per solve.
+        residual_tol, length_std: see `pose_from_lengths` (a candidate `fits` when its residual
+            is within the tolerance).
+        max_candidates: how many ranked candidates to return at most.
+        dedupe_rad: rotation distance below which two candidates of the same state are one.
+
+    Returns:
+        A `StateIdentification`. Runs eagerly (a jitted, vmapped batch of solves inside).
+    """
+    _check_robot(robot)
+    m = robot.m
+    _check_lengths(lengths, m, "lengths", 1)
+    _check_options(iterations, residual_tol, length_std)
+    if not isinstance(n_max, int) or n_max < 0:
+        raise PoseInputError(f"n_max: expected an integer >= 0, got {n_max!r}", key="n_max")
+    if starts is None:
+        starts = _default_starts()
+    else:
+        starts = np.asarray(starts, dtype=np.float64)
+        if starts.ndim != 3 or starts.shape[1:] != (3, 3):
+            raise PoseInputError(
+                f"starts: expected shape (K, 3, 3), got {starts.shape}", key="starts"
+            )
+        validate_rotations(starts, name="starts")
+    dtype = robot.P.dtype
+    lams, ns = _branches(m, n_max)
+    B, K = len(lams), len(starts)
+    L = jnp.asarray(lengths, dtype)
+    xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
+    robot_ng = jax.lax.stop_gradient(robot)
+
+    def one(lam, n, R0):
+        s = _branch_state(robot_ng, R0, lam, n)
+        return _estimate(
+            robot_ng,
+            L,
+            R0,
+            s,
+            s.w,  # unused (transitions=False)
+            transitions=False,
+            max_step_rad=DEFAULT_MAX_STEP_RAD,
+            iterations=iterations,
+            residual_tol=rtol,
+            length_std=length_std,
+            xtol=xtol,
+        )
+
+    f = jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, None, 0)), in_axes=(0, 0, None)))
+    est = f(jnp.asarray(lams), jnp.asarray(ns), jnp.asarray(starts, dtype))
+    est = jax.tree_util.tree_map(np.asarray, est)
+    rtol_f = float(rtol)
+    flat = jax.tree_util.tree_map(lambda x: x.reshape((B * K,) + x.shape[2:]), est)
+    ok = np.all(flat.valid, axis=1) & np.isfinite(flat.residual)
+    order = np.argsort(np.where(ok, flat.residual, np.inf), kind="stable")
+    kept: list[StateCandidate] = []
+    for idx in order:
+        if not ok[idx] or len(kept) >= max_candidates:
+            break
+        lam_i, n_i, R_i = flat.lam[idx], flat.n[idx], flat.R[idx]
+        dup = False
+        for c in kept:
+            if np.array_equal(c.lam, lam_i) and np.array_equal(c.n, n_i):
+                d = np.linalg.norm(np.asarray(log_so3(jnp.asarray(c.R.T @ R_i))))
+                if d < dedupe_rad:
+                    dup = True
+                    break
+        if dup:
+            continue
+        res = float(flat.residual[idx])
+        kept.append(
+            StateCandidate(
+                lam_i.astype(int),
+                n_i.astype(int),
+                R_i.astype(np.float64),
+                res,
+                bool(res <= rtol_f),
+                float(flat.condition[idx]),
+            )
+        )
+    nfit = sum(c.fits for c in kept)
+    if nfit == 0:
+        statement = (
+            f"no branch with n <= {n_max} reproduces the lengths (best RMS error "
+            f"{kept[0].residual:.3g})"
+            if kept
+            else "no branch gives a valid path"
+        )
+    elif nfit == 1:
+        statement = "the wrap state and the pose are identified from the lengths alone"
+    else:
+        statement = (
+            f"{nfit} candidates reproduce the lengths within {rtol_f:.3g} and cannot be told "
+            "apart from them alone; separating_motion(...) gives a small known motion whose "
+            "length changes separate them"
+        )
+    return StateIdentification(tuple(kept), nfit, statement)
+
+
+class SeparatingMotion(NamedTuple):
+    """A small known motion that tells candidates apart, and what each predicts.
+
+    Attributes:
+        R_delta: (3, 3) the motion, applied in the link frame: `R_after = R @ R_delta`.
+        name: description (e.g. "turn about the link axis by 2 deg").
+        predicted: (k, m) lengths each candidate predicts after the motion (carried with
+            the rollout's rules from the candidate's state).
+        separation: smallest max-over-cables difference of predicted lengths between any two
+            candidates, length unit (compare with the length noise).
+    """
+
+    R_delta: np.ndarray
+    name: str
+    predicted: np.ndarray
+    separation: float
+
+
+def _predict_after(robot, cand: StateCandidate, R_delta):
+    import wrapjax._src.rollout as ro
+
+    R0 = jnp.asarray(cand.R, robot.P.dtype)
+    s = _branch_state(robot, R0, jnp.asarray(cand.lam, jnp.int32), jnp.asarray(cand.n, jnp.int32))
+    Rs = jnp.stack([R0, R0 @ jnp.asarray(R_delta, robot.P.dtype)])
+    _, out = ro.rollout(robot, Rs, s, substeps=8)
+    return np.asarray(out.length[1])
+
+
+def separating_motion(robot: Robot, candidates: Any, *, angle_deg: float = 2.0) -> SeparatingMotion:
+    """The small motion (turn about the link axis, or a tilt about the link's x or y axis,
+    either sign, by `angle_deg`) whose predicted lengths separate the candidates best.
+
+    Args:
+        robot: the robot.
+        candidates: a `StateIdentification` (its fitting candidates are used) or a sequence
+            of `StateCandidate`.
+        angle_deg: the size of the motion, degrees.
+
+    Returns:
+        A `SeparatingMotion` (the best of the six motions).
+    """
+    _check_robot(robot)
+    if isinstance(candidates, StateIdentification):
+        cands = [c for c in candidates.candidates if c.fits] or list(candidates.candidates[:1])
+    else:
+        cands = list(candidates)
+    if not cands:
+        raise PoseInputError("candidates: empty", key="candidates")
+    a = math.radians(angle_deg)
+    motions = []
+    for axis, what in ((2, "turn about the link axis"), (0, "tilt about the link x axis"),
+                       (1, "tilt about the link y axis")):  # fmt: skip
+        for sign in (1.0, -1.0):
+            v = np.zeros(3)
+            v[axis] = sign * a
+            motions.append((f"{what} by {sign * angle_deg:+g} deg", np.asarray(expm_so3(v))))
+    best = None
+    for name, Rd in motions:
+        pred = np.stack([_predict_after(robot, c, Rd) for c in cands])
+        if len(cands) > 1:
+            diff = np.abs(pred[:, None, :] - pred[None, :, :]).max(axis=-1)
+            sep = float(diff[np.triu_indices(len(cands), 1)].min())
+        else:
+            sep = math.inf
+        if best is None or sep > best.separation:
+            best = SeparatingMotion(Rd, name, pred, sep)
+    return best
+
+
+def resolve_state(
+    robot: Robot, candidates: Any, motion: SeparatingMotion, lengths_after: Any
+) -> tuple[int, np.ndarray]:
+    """Which candidate the lengths measured after the known motion agree with.
+
+    Args:
+        robot: the robot.
+        candidates: the same candidates given to `separating_motion`.
+        motion: its result.
+        lengths_after: (m,) lengths measured after the motion.
+
+    Returns:
+        `(index, rms)`: the index of the best candidate in the list used, and every
+        candidate's RMS difference between predicted and measured lengths (k,).
+    """
+    _check_robot(robot)
+    _check_lengths(lengths_after, robot.m, "lengths_after", 1)
+    rms = np.sqrt(np.mean((motion.predicted - np.asarray(lengths_after)[None]) ** 2, axis=1))
+    return int(np.argmin(rms)), rms

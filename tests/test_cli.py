@@ -197,6 +197,7 @@ def test_rollout_cli_extra_columns_match_api(capsys, tmp_path):
     ang = np.stack([yaw, 10 * np.sin(np.deg2rad(yaw)), np.full_like(yaw, 3.0)], -1)
     csv = _euler_file(tmp_path, ang)
     argv = ["rollout", str(toml), str(csv), "--no-plots", "--jacobian", "--leave-point", "--pitch"]
+    argv += ["--chunk-size", "16"]  # (the compilation of the chunk tests)
     assert main(argv) == 0
     cols = _read_csv(capsys.readouterr().out)
     robot = wj.paper_robot()
@@ -268,7 +269,7 @@ def test_rollout_quaternion_trajectory_with_time(capsys, tmp_path):
         lines.append(f"{0.01 * k!r},{q[1]:.17g},{q[2]:.17g},{q[3]:.17g},{q[0]:.17g}")
     csv = tmp_path / "q.csv"
     csv.write_text("\n".join(lines) + "\n")
-    assert main(["rollout", str(toml), str(csv), "--no-plots"]) == 0
+    assert main(["rollout", str(toml), str(csv), "--no-plots", "--chunk-size", "16"]) == 0
     cap = capsys.readouterr()
     assert "first line read as a header: time, qx, qy, qz, qw" in cap.err
     cols = _read_csv(cap.out)
@@ -286,7 +287,7 @@ def test_rollout_quaternion_trajectory_with_time(capsys, tmp_path):
 def test_progress_bar_only_on_a_terminal(capsys, tmp_path, monkeypatch):
     toml = _robot_file(tmp_path)
     csv = _euler_file(tmp_path, [(float(k), 0.0, 0.0) for k in range(40)])
-    argv = ["rollout", str(toml), str(csv), "--no-plots", "--chunk-size", "8"]
+    argv = ["rollout", str(toml), str(csv), "--no-plots", "--chunk-size", "16"]
     assert main(argv) == 0
     assert "sample/s" not in capsys.readouterr().err  # captured stderr: not a terminal
 

@@ -16,6 +16,7 @@ import numpy as np
 
 DEFAULT_CHUNK = 65536
 _PLOT_POINTS = 100_000  # longer trajectories are plotted at every k-th sample
+_JITTED = None
 
 
 def add_parser(sub) -> None:
@@ -99,24 +100,36 @@ def rollout_chunks(robot, R: np.ndarray, state0, *, substeps: int = 1, chunk: in
     if not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"--chunk-size: expected an integer >= 1, got {chunk!r}")
     T = len(R)
-    f = jax.jit(wj.rollout, static_argnames=("substeps",))
+    global _JITTED
+    if _JITTED is None:  # one jitted function per process: its compilations are reused
+        _JITTED = jax.jit(wj.rollout, static_argnames=("substeps",))
+    f = _JITTED
     dtype = robot.P.dtype
     if T <= chunk + 1:
         _, out = f(robot, jax.numpy.asarray(R, dtype), state0, substeps=substeps)
         yield 0, jax.tree_util.tree_map(np.asarray, out)
         return
+
+    def done(p):
+        start, skip, real, out = p
+        return start, jax.tree_util.tree_map(lambda v: np.asarray(v)[skip:real], out)
+
     state = state0
+    pending = None
     start, lo = 0, 0  # first new sample; first sample given to the rollout
     while start < T:
         piece = R[lo : lo + chunk + 1]
         real = len(piece)
         if real < chunk + 1:
             piece = np.concatenate([piece, np.repeat(piece[-1:], chunk + 1 - real, axis=0)])
+        # Dispatched asynchronously: the next piece computes while the caller writes this one.
         state, out = f(robot, jax.numpy.asarray(piece, dtype), state, substeps=substeps)
-        skip = start - lo
-        yield start, jax.tree_util.tree_map(lambda v, s=skip, e=real: np.asarray(v[s:e]), out)
+        if pending is not None:
+            yield done(pending)
+        pending = (start, start - lo, real, out)
         start = lo + real
         lo = start - 1
+    yield done(pending)
 
 
 def _orientation_columns(traj) -> tuple[list[str], np.ndarray, str]:

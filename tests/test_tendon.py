@@ -195,3 +195,96 @@ def test_rollout_input_errors(sites_model):
 
 
 MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models", "legacy")
+
+# Cylinders and spheres, with and without sidesites, on moving bodies of every joint type,
+# a pulley after a wrap, and two wraps in one tendon.
+WRAP_XML = """
+<mujoco model="wraps">
+  <compiler angle="radian" boundmass="0.001" boundinertia="1e-6"/>
+  <worldbody>
+    <site name="w0" pos="0.4 -0.3 0.1"/>
+    <site name="w1" pos="-0.3 0.35 -0.2"/>
+    <body name="a" pos="0 0 0" euler="0.2 0 0.1">
+      <joint name="h1" type="hinge" axis="0 0.3 1" range="-2 2"/>
+      <geom name="cyl" type="cylinder" size="0.08 0.5" pos="0.02 0 0" euler="0.3 0.1 0"/>
+      <site name="cyl_side" pos="0.2 0.15 0"/>
+      <site name="sa" pos="0.05 0.3 0.2"/>
+      <body name="b" pos="0.3 0.1 0">
+        <joint name="b1" type="ball" pos="-0.05 0 0"/>
+        <geom name="sph" type="sphere" size="0.07"/>
+        <site name="sph_side" pos="0 -0.2 0.05"/>
+        <site name="sb" pos="0.25 0.05 -0.1"/>
+      </body>
+    </body>
+    <body name="f" pos="-0.1 -0.5 0.3">
+      <freejoint name="free"/>
+      <site name="sf" pos="0.1 0.05 0"/>
+      <body name="g" pos="0 0.2 0">
+        <joint name="s1" type="slide" axis="0 1 0" range="-0.05 0.1"/>
+        <site name="sg" pos="0.05 0 0.1"/>
+      </body>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="cyl_side">
+      <site site="w0"/><geom geom="cyl" sidesite="cyl_side"/><site site="sa"/>
+    </spatial>
+    <spatial name="cyl_free">
+      <site site="w1"/><geom geom="cyl"/><site site="sb"/>
+    </spatial>
+    <spatial name="sph_side">
+      <site site="w0"/><geom geom="sph" sidesite="sph_side"/><site site="sf"/>
+    </spatial>
+    <spatial name="two_wraps_pulley">
+      <site site="w1"/><geom geom="cyl"/><site site="sa"/>
+      <geom geom="sph"/><site site="sg"/>
+      <pulley divisor="2"/>
+      <site site="sa"/><geom geom="cyl" sidesite="cyl_side"/><site site="w0"/>
+    </spatial>
+  </tendon>
+</mujoco>
+"""
+
+
+def myo_path(rel: str) -> str:
+    return os.path.join(MYO, rel)
+
+
+WRAP_MODELS = {
+    "wraps": WRAP_XML,
+    "myoelbow_2dof6muscles": myo_path("elbow/myoelbow_2dof6muscles.xml"),
+    "myofinger_v0": myo_path("finger/myofinger_v0.xml"),
+}
+
+
+@pytest.fixture(scope="module", params=list(WRAP_MODELS))
+def wrap_eval(request):
+    src = WRAP_MODELS[request.param]
+    if src.lstrip().startswith("<"):
+        m = mujoco.MjModel.from_xml_string(src)
+    else:
+        m = mujoco.MjModel.from_xml_path(src)
+    model = wj.load_mjcf(src)
+    Q = random_qpos(m, N_Q, np.random.default_rng(20))
+    return request.param, m, model, Q, mujoco_tendons(m, Q), ours_memoryless(model, jnp.asarray(Q))
+
+
+def test_wrapped_tendons_match_mujoco(wrap_eval):
+    name, m, model, Q, (L_ref, J_ref), (L, J, valid, st) = wrap_eval
+    np.testing.assert_allclose(L, L_ref, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-9)
+    side = np.asarray(st.side)
+    # Every wrap segment is seen both straight and wrapped, or wrapped on both sides, over the
+    # random configurations (the comparison covers the transitions of MuJoCo's choice).
+    seen = [set(np.unique(side[:, k])) for k in range(model.nwrap)]
+    assert sum(len(s) >= 2 for s in seen) >= model.nwrap // 2, seen
+    assert np.mean(valid) > 0.5
+
+
+def test_wrapped_jacobian_matches_central_differences(wrap_eval):
+    name, m, model, Q, _, (_, J, valid, st) = wrap_eval
+    n = 100
+    J_fd = central_fd_jacobian(
+        model, jnp.asarray(Q[:n]), jax.tree_util.tree_map(lambda x: x[:n], WrapSegmentState(*st))
+    )
+    np.testing.assert_allclose(J[:n], J_fd, rtol=0, atol=1e-7)

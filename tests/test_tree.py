@@ -66,17 +66,17 @@ def random_qpos(m: mujoco.MjModel, n: int, rng: np.random.Generator) -> np.ndarr
     [-pi, pi] (hinge) or [-0.5, 0.5] (slide), uniform unit quaternions, free positions in a box."""
     Q = np.zeros((n, m.nq))
     for j in range(m.njnt):
-        a, t = m.jnt_qposadr[j], m.jnt_type[j]
-        if t in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+        a, t = m.jnt_qposadr[j], int(m.jnt_type[j])
+        if t in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
             if m.jnt_limited[j]:
                 lo, hi = m.jnt_range[j]
-            elif t == mujoco.mjtJoint.mjJNT_HINGE:
+            elif t == int(mujoco.mjtJoint.mjJNT_HINGE):
                 lo, hi = -np.pi, np.pi
             else:
                 lo, hi = -0.5, 0.5
             Q[:, a] = rng.uniform(lo, hi, n)
         else:
-            if t == mujoco.mjtJoint.mjJNT_FREE:
+            if t == int(mujoco.mjtJoint.mjJNT_FREE):
                 Q[:, a : a + 3] = rng.uniform(-1, 1, (n, 3))
                 a += 3
             quat = rng.normal(size=(n, 4))

@@ -142,9 +142,14 @@ def tendon_rollout(
     geom = jax.vmap(lambda q: wrap_geometry(model_ng, q))(jax.lax.stop_gradient(Q))
 
     def body(s: WrapSegmentState, g):
-        def tr(mod, g_sub, _has_side, s_sub):
+        def tr(mod, g_sub, has_side, s_sub):
             return mod.transition(
-                WrapSegmentState(*s_sub), g_sub.p0, g_sub.p1, g_sub.radius, max_step_rad
+                WrapSegmentState(*s_sub),
+                g_sub.p0,
+                g_sub.p1,
+                g_sub.radius,
+                max_step_rad,
+                g_sub.sidesite if has_side else None,
             )
 
         if model.nwrap == 0:

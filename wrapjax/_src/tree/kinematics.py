@@ -100,10 +100,10 @@ def body_poses(model: Model, q: jax.Array) -> BodyPoses:
     """World pose of every body at configuration `q` (mj_kinematics).
 
     Vectorised: every joint's transform is computed at once (per joint type), composed per body
-    in joint order (one step per joint slot), then composed down the tree one depth level at a
-    time. Each joint acts in the frame reached so far: a hinge/ball rotates about its anchor
-    `jnt_pos` ((jnt_pos - R jnt_pos, R)), a slide translates along its axis; MuJoCo's
-    sequential update in mj_kinematics is the same composition.
+    in joint order (one step per joint slot), then composed down the tree by pointer jumping
+    (log2 of the depth steps). Each joint acts in the frame reached so far: a hinge/ball
+    rotates about its anchor `jnt_pos` ((jnt_pos - R jnt_pos, R)), a slide translates along
+    its axis; MuJoCo's sequential update in mj_kinematics is the same composition.
 
     Args:
         model: the model.
@@ -138,23 +138,16 @@ def _plan(model: Model):
     for b, js in joints_of.items():
         if b not in free_body:
             slots[: len(js), b] = js
-    depth = [0] * model.nbody
     parent = list(model.body_parent)
     for b in free_body:
         parent[b] = 0
-    for b in range(1, model.nbody):
-        depth[b] = depth[parent[b]] + 1
-    levels = [
-        np.asarray([b for b in range(1, model.nbody) if depth[b] == d], dtype=np.int64)
-        for d in range(1, max(depth, default=0) + 1)
-    ]
-    return jt, qadr, sorted(free_body), joints_of, slots, np.asarray(parent), levels
+    return jt, qadr, sorted(free_body), joints_of, slots, np.asarray(parent)
 
 
 def _world_transforms(model: Model, q: jax.Array):
-    jt, qadr, free_body, joints_of, slots, parent, levels = _plan(model)
+    jt, qadr, free_body, joints_of, slots, parent = _plan(model)
     dt = model.body_pos.dtype
-    njnt, nbody = model.njnt, model.nbody
+    njnt = model.njnt
     # Every joint's transform in the frame reached before it (identity row at index njnt).
     jp = jnp.zeros((njnt + 1, 3), dt)
     jq = jnp.zeros((njnt + 1, 4), dt).at[:, 0].set(1.0)
@@ -182,13 +175,17 @@ def _world_transforms(model: Model, q: jax.Array):
         a = qadr[[joints_of[b][0] for b in free_body]]
         lp = lp.at[fb].set(q[a[:, None] + np.arange(3)])
         lq = lq.at[fb].set(_normalize4(q[a[:, None] + 3 + np.arange(4)]))
-    xpos = jnp.zeros((nbody, 3), dt)
-    xquat = jnp.zeros((nbody, 4), dt).at[:, 0].set(1.0)
-    for lev in levels:
-        par = parent[lev]
-        p, qq = _compose(xpos[par], xquat[par], lp[lev], lq[lev])
-        xpos = xpos.at[lev].set(p)
-        xquat = xquat.at[lev].set(_normalize4(qq))
+    # Down the tree by pointer jumping: with A[b] the transform from body b to its ancestor
+    # anc[b], A[b] <- A[anc[b]] o A[b] and anc[b] <- anc[anc[b]] until every anc is the world
+    # (ceil(log2(depth)) steps over all bodies at once). Row 0, the world, is the identity.
+    xpos = lp.at[0].set(0.0)
+    xquat = lq.at[0].set(jnp.asarray([1.0, 0.0, 0.0, 0.0], dt))
+    anc = parent.copy()
+    anc[0] = 0
+    while np.any(anc != 0):
+        xpos, xquat = _compose(xpos[anc], xquat[anc], xpos, xquat)
+        xquat = _normalize4(xquat)
+        anc = anc[anc]
     return xpos, xquat
 
 

@@ -2,7 +2,8 @@
 
 Public API (everything else lives in private modules):
 
-* `Robot`, `load_robot`, `load_initial`, `save_robot`: the robot description.
+* `Robot`, `load_robot`, `load_initial`, `save_robot`: the robot description;
+  `load` / `LoadedRobot`: a robot file and its initial wrap state in one call.
 * `WrapState`, `initial_state`: the wrap state (`lam`, `n`, wrap angle) of each cable.
 * `step`, `rollout`, `RolloutOutput`, `pose_kinematics`: kinematics along trajectories.
 * `jacobian_closed_form`, `jacobian_autodiff`: length Jacobians d length / d omega.
@@ -33,6 +34,8 @@ Layout (dependencies point one way, top to bottom):
 
 from wrapjax import design as design
 from wrapjax._src.io.mjcf import load_mjcf as load_mjcf
+from wrapjax._src.io.robot_toml import LoadedRobot as LoadedRobot
+from wrapjax._src.io.robot_toml import load as load
 from wrapjax._src.io.robot_toml import load_initial as load_initial
 from wrapjax._src.io.robot_toml import load_robot as load_robot
 from wrapjax._src.io.robot_toml import save_robot as save_robot
@@ -59,13 +62,13 @@ from wrapjax._src.statics.structure import structure_matrix as structure_matrix
 from wrapjax._src.statics.tension import tension_distribution as tension_distribution
 from wrapjax._src.statics.tension import wrench_closure as wrench_closure
 from wrapjax._src.statics.tension import wrench_feasible as wrench_feasible
-from wrapjax._src.tree.kinematics import body_poses as body_poses
-from wrapjax._src.tree.model import Model as Model
-from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
 from wrapjax._src.tendon.rollout import TendonOutput as TendonOutput
 from wrapjax._src.tendon.rollout import TendonState as TendonState
 from wrapjax._src.tendon.rollout import tendon_rollout as tendon_rollout
 from wrapjax._src.tendon.rollout import tendon_state as tendon_state
+from wrapjax._src.tree.kinematics import body_poses as body_poses
+from wrapjax._src.tree.model import Model as Model
+from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
 from wrapjax._src.viz.rollout_plots import plot_lengths as plot_lengths
 from wrapjax._src.viz.workspace_plots import plot_workspace_slices as plot_workspace
 from wrapjax._src.workspace.sweep import OrientationGrid as OrientationGrid
@@ -79,6 +82,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "LinkWeight",
+    "LoadedRobot",
     "OrientationGrid",
     "Robot",
     "RolloutOutput",
@@ -92,6 +96,7 @@ __all__ = [
     "interpolate_rotations",
     "jacobian_autodiff",
     "jacobian_closed_form",
+    "load",
     "load_initial",
     "load_robot",
     "load_workspace",

@@ -313,7 +313,7 @@ def check_tension_bounds(t_min, t_max, m: int) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = out
     if np.any(lo > hi):
         i = int(np.nonzero(lo > hi)[0][0])
-        raise ValueError(f"t_min[{i}] = {lo[i]:g} > t_max[{i}] = {hi[i]:g}: empty tension box")
+        raise ValueError(f"cable {i + 1}: t_min = {lo[i]:g} > t_max = {hi[i]:g}: empty tension box")
     if np.all(hi == 0):
         raise ValueError("t_max: all upper bounds are 0; no cable can pull")
     return lo, hi

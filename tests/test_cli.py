@@ -150,10 +150,27 @@ def test_float32_before_or_after_the_subcommand(capsys, tmp_path):
     assert np.all(got == got.astype(np.float32))
 
 
-def test_broken_pipe_is_a_quiet_exit(tmp_path):
+def test_broken_pipe_is_a_quiet_exit_in_process(capsys, tmp_path, monkeypatch):
+    """A reader that went away: main returns 0 and prints nothing (no traceback)."""
     toml = _robot_file(tmp_path)
-    csv = _euler_file(tmp_path, [(0.01 * k, 0.0, 0.0) for k in range(20000)])  # > pipe buffer
+    csv = _euler_file(tmp_path, [(float(k), 0.0, 0.0) for k in range(5)])
+
+    class ClosedPipe(io.StringIO):
+        def write(self, s):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(sys, "stdout", ClosedPipe())
+    assert main(["rollout", str(toml), str(csv), "--no-plots", "--quiet"]) == 0
+    monkeypatch.undo()
+    assert capsys.readouterr().err == ""
+
+
+def test_broken_pipe_is_a_quiet_exit(tmp_path):
+    """`wrapjax rollout ... | head -1` (the output is written in 20 pieces, > a pipe buffer)."""
+    toml = _robot_file(tmp_path)
+    csv = _euler_file(tmp_path, [(0.01 * k, 0.0, 0.0) for k in range(20000)])
     cmd = [sys.executable, "-m", "wrapjax", "rollout", str(toml), str(csv), "--no-plots"]
+    cmd += ["--chunk-size", "1000"]
     producer = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     head = subprocess.run(["head", "-1"], stdin=producer.stdout, capture_output=True, timeout=300)
     producer.stdout.close()

@@ -14,7 +14,8 @@ import pytest
 
 import wrapjax as wj
 from wrapjax import design
-from wrapjax._src.design.objectives import _target_rollout_jit, _wc_lp, _wc_null
+from wrapjax._src.design.objectives import _target_rollout_jit, _wc_lp, _wc_lp_batch, _wc_null
+from wrapjax._src.paper import PAPER_LAM0
 from wrapjax.cli import main
 
 FIELDS = ("a", "P", "rA", "h")
@@ -41,7 +42,8 @@ def _states(robot, target):
 
 @pytest.fixture(scope="module")
 def cone():
-    return design.cone_target(45.0, count=25)
+    # The paper's Table 4 directions (cables 1 and 3 wrapped), so wrapped branches are tested.
+    return design.cone_target(45.0, count=25, lam0=PAPER_LAM0)
 
 
 def test_gradients_match_central_differences(cone):
@@ -213,3 +215,25 @@ def test_cli_paper_json_improves_and_round_trips(tmp_path):
         )
     assert rc == 0
     assert "wrench-closure fraction" in buf.getvalue()
+
+
+def test_batched_wrench_closure_lp_matches_one_lp_per_pose():
+    """The separable LP over all poses (m != 4) gives each pose's own answer."""
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(7)
+    for m in (5, 6, 8):
+        Ws = rng.normal(size=(40, 3, m))
+        Ws[:12] = np.abs(Ws[:12])  # all columns in one orthant: surely not WC
+        batch = _wc_lp_batch(Ws, 1e-9)
+        one = np.array([_wc_lp(W, 1e-9) for W in Ws])
+        # Independent formulation: feasibility of W T = 0, T >= 1.
+        feas = np.array(
+            [
+                linprog(np.zeros(m), A_eq=W, b_eq=np.zeros(3), bounds=[(1, None)] * m).status == 0
+                for W in Ws
+            ]
+        )
+        np.testing.assert_array_equal(batch, one)
+        np.testing.assert_array_equal(batch, feas)
+        assert not batch[:12].any() and 3 < batch.sum() < 40

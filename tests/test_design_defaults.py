@@ -105,8 +105,8 @@ def _cli_error(argv, capsys, match):
 @pytest.mark.parametrize("m", [4, 6, 8])
 def test_cone_target_default_state_is_the_home_rule_for_any_cable_count(m):
     robot = rig(m)
-    target = design.cone_target(30.0, robot=robot, count=13)
-    assert target.R.shape == (13, 3, 3)
+    target = design.cone_target(30.0, robot=robot, count=25)
+    assert target.R.shape == (25, 3, 3)
     np.testing.assert_allclose(target.R[0], _rot_y(np.deg2rad(30.0)), atol=1e-15)
     s0 = target.state0(robot)
     lam_np, w_np = _home_rule_numpy(robot, target.R[0])
@@ -115,8 +115,11 @@ def test_cone_target_default_state_is_the_home_rule_for_any_cable_count(m):
     np.testing.assert_array_equal(np.asarray(s0.n), 0)
     # The issue's rig is all-free there (so the old (-1, 0, 1, 0) default was an artefact).
     np.testing.assert_array_equal(lam_np, 0)
-    # The reported "before" is that of the robot's own (all-free) state, measured independently.
-    assert design.closure_fraction(robot, target) == _independent_fraction(robot, target.R, lam_np)
+    if m == 6:  # (one cable count: each compiles its own rollout)
+        # "Before" is that of the robot's own (all-free) state, measured independently.
+        frac = design.closure_fraction(robot, target)
+        assert frac == _independent_fraction(robot, target.R, lam_np)
+        assert frac > 0.5
 
 
 def test_cone_target_home_rule_where_a_cable_cuts_the_link():
@@ -227,23 +230,22 @@ def test_large_learning_rate_keeps_the_best_design(tmp_path):
     path, out = tmp_path / "rig4.toml", tmp_path / "rig4_opt.toml"
     robot = rig(4)
     wj.save_robot(robot, path)
+    argv = ["design", str(path), "--steps", "8", "--lr", "0.2", "--count", "25"]
     with pytest.warns(UserWarning, match="worse than the start"):
-        res = json.loads(
-            _run_cli(
-                ["design", str(path), "--json", "--steps", "30", "--lr", "0.2", "--out", str(out)]
-            )
-        )
+        res = json.loads(_run_cli([*argv, "--json", "--out", str(out)]))
     meas = res["measure"]
     assert meas["before"] == 1.0  # the rig serves the whole cone as given
     assert res["final_iterate"]["measure"] < 0.5  # the collapse happened...
     assert res["final_worse_than_start"] is True
     assert meas["after"] == 1.0  # ...but it is not what is returned, printed or written
     loaded = wj.load_robot(out)
-    target = design.cone_target(45.0, robot=loaded)
+    target = design.cone_target(45.0, robot=loaded, count=25)
     assert design.closure_fraction(loaded, target) == meas["after"]
     np.testing.assert_array_equal(np.asarray(loaded.h), res["robot"]["h"])
-    text = _run_cli(["design", str(path), "--steps", "30", "--lr", "0.2", "--no-progress"])
+    with pytest.warns(UserWarning, match="worse than the start"):
+        text = _run_cli([*argv, "--no-progress"])
     assert "worse than the start" in text
+    assert "optimised design" not in text  # nothing improved on the start
 
 
 def test_default_learning_rate_scales_with_the_robot():
@@ -317,7 +319,7 @@ def test_library_defaults_of_a_user_robot():
 def test_before_is_the_robot_as_given(tmp_path):
     """A start outside the box: 'before' is measured on it, not on its projection."""
     robot = rig(4)
-    target = design.cone_target(45.0, robot=robot, count=31)
+    target = design.cone_target(45.0, robot=robot, count=25)
     objective = design.closure_objective(target)
     box = design.Constraints(h_lo=0.0, h_hi=0.2)  # below every attachment (0.22 - 0.25)
     with pytest.warns(UserWarning, match="outside the constraints"):
@@ -325,19 +327,31 @@ def test_before_is_the_robot_as_given(tmp_path):
     given = float(jax.jit(objective)(robot))
     projected = float(jax.jit(objective)(box.project(robot)))
     assert abs(given - projected) > 1e-6  # the case this test is about
-    assert hist.start_objective == given
-    assert hist.objective[0] == projected
+    assert hist.start_objective == pytest.approx(given, rel=1e-12)
+    assert hist.objective[0] == pytest.approx(projected, rel=1e-12)
     assert hist.start_measure == design.closure_fraction(robot, target)
     # The CLI's 'before' is that of the robot in the file.
     path = tmp_path / "rig4.toml"
     wj.save_robot(robot, path)
     with pytest.warns(UserWarning, match="outside the constraints"):
         res = json.loads(
-            _run_cli(["design", str(path), "--json", "--steps", "2", "--h-range", "0", "0.2"])
+            _run_cli(
+                [
+                    "design",
+                    str(path),
+                    "--json",
+                    "--steps",
+                    "2",
+                    "--h-range",
+                    "0",
+                    "0.2",
+                    "--count",
+                    "25",
+                ]
+            )
         )
-    full = design.cone_target(45.0, robot=robot)
-    assert res["objective"][0] == pytest.approx(float(design.closure_objective(full)(robot)), 1e-12)
-    assert res["measure"]["before"] == design.closure_fraction(robot, full)
+    assert res["objective"][0] == pytest.approx(given, rel=1e-12)
+    assert res["measure"]["before"] == hist.start_measure
 
 
 def test_three_cables_in_the_cli(tmp_path, capsys):

@@ -4,6 +4,8 @@ Public API (everything else lives in private modules):
 
 * `Robot`, `load_robot`, `load_initial`, `save_robot`: the robot description;
   `load` / `LoadedRobot`: a robot file and its initial wrap state in one call.
+* `load_trajectory`, `Trajectory`: a trajectory CSV (Euler angles, quaternions or
+  rotation matrices, optional time) as rotations.
 * `WrapState`, `initial_state`: the wrap state (`lam`, `n`, wrap angle) of each cable.
 * `step`, `rollout`, `RolloutOutput`, `pose_kinematics`: kinematics along trajectories.
 * `jacobian_closed_form`, `jacobian_autodiff`: length Jacobians d length / d omega.
@@ -39,6 +41,8 @@ from wrapjax._src.io.robot_toml import load as load
 from wrapjax._src.io.robot_toml import load_initial as load_initial
 from wrapjax._src.io.robot_toml import load_robot as load_robot
 from wrapjax._src.io.robot_toml import save_robot as save_robot
+from wrapjax._src.io.trajectory_csv import Trajectory as Trajectory
+from wrapjax._src.io.trajectory_csv import load_trajectory as load_trajectory
 from wrapjax._src.jacobian import jacobian_autodiff as jacobian_autodiff
 from wrapjax._src.jacobian import jacobian_closed_form as jacobian_closed_form
 from wrapjax._src.paper import paper_initial_state as paper_initial_state
@@ -86,6 +90,7 @@ __all__ = [
     "OrientationGrid",
     "Robot",
     "RolloutOutput",
+    "Trajectory",
     "WorkspaceResult",
     "WrapState",
     "design",
@@ -99,6 +104,7 @@ __all__ = [
     "load",
     "load_initial",
     "load_robot",
+    "load_trajectory",
     "load_workspace",
     "paper_initial_state",
     "paper_robot",

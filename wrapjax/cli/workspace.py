@@ -77,8 +77,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Runs the sub-command; returns the exit code."""
     from wrapjax._src import paper as _paper
-    from wrapjax._src.io.robot_toml import load_initial, load_robot
-    from wrapjax._src.state import initial_state
+    from wrapjax._src.io.robot_toml import load
     from wrapjax._src.workspace.sweep import euler_grid, tilt_grid, workspace
 
     if args.paper == (args.robot is not None):
@@ -88,11 +87,7 @@ def run(args) -> int:
         state0 = _paper.paper_initial_state(robot)
         name = "paper"
     else:
-        robot = load_robot(args.robot)
-        spec = load_initial(args.robot)
-        state0 = initial_state(
-            robot, np.eye(3), spec["lam"], spec["n"], wrap_angle=spec["wrap_angle"]
-        )
+        robot, state0 = load(args.robot)[:2]  # the file's state at the home pose R = I
         name = args.robot
     d = _DEFAULTS[args.grid]
     axes = [

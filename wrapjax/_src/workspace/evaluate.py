@@ -88,11 +88,11 @@ def _run_chunks(
     Only the outputs selected by `keep` are gathered, into arrays allocated once (so the
     host memory is that of the kept results, not of every chunk twice).
     """
-    from tqdm.auto import tqdm
+    from wrapjax._src.progress import progress_bar
 
     outs: list[np.ndarray] | None = None
     nchunks = max(1, -(-total // chunk))
-    with tqdm(total=total, disable=not progress, desc=desc, unit=unit) as bar:
+    with progress_bar(total=total, disable=not progress, desc=desc, unit=unit) as bar:
         for c in range(nchunks):
             lo, hi = c * chunk, min(total, (c + 1) * chunk)
             sl = [np.asarray(x[lo:hi]) for x in inputs]

@@ -320,3 +320,37 @@ def test_progress_bar_only_on_a_terminal(capsys, tmp_path, monkeypatch):
         text = term.getvalue()
         assert ("40/40" in text) == shown, text
         assert ("read as a header" in text) == (not quiet)
+
+
+def test_vectorised_csv_and_json_writers_match_the_standard_library():
+    """format_csv_rows / write_json_columns against csv.writer and json.dumps on lists."""
+    import csv as csvmod
+
+    from wrapjax._src.io.report import format_csv_rows, write_json_columns
+
+    rng = np.random.default_rng(3)
+    T = 500
+    cols = [
+        np.arange(T),
+        rng.normal(size=T) * 10.0 ** rng.integers(-20, 20, size=T),
+        rng.integers(-1, 2, size=T).astype(np.int32),
+        rng.integers(0, 10**9, size=T),
+        rng.random(T) < 0.5,
+        rng.normal(size=T).astype(np.float32),
+    ]
+    buf = io.StringIO()
+    w = csvmod.writer(buf, lineterminator="\n")
+    for t in range(T):
+        w.writerow([repr(float(c[t])) if c.dtype.kind == "f" else int(c[t]) for c in cols])
+    assert format_csv_rows(cols) == buf.getvalue()
+    doc = {"sample": cols[0], "cables": [{"cable": 1, "x": cols[1], "ok": cols[4]}], "u": "cm"}
+    ref = {
+        "sample": cols[0].tolist(),
+        "cables": [{"cable": 1, "x": cols[1].tolist(), "ok": cols[4].tolist()}],
+        "u": "cm",
+    }
+    out = io.StringIO()
+    write_json_columns(out, doc)
+    assert out.getvalue() == json.dumps(ref)
+    with pytest.raises(ValueError):
+        write_json_columns(io.StringIO(), {"x": np.array([np.nan])})

@@ -151,7 +151,13 @@ def _cell_strings(col: np.ndarray) -> list[str]:
     shortest round-trip repr (via the C JSON encoder, one call per column)."""
     col = np.asarray(col)
     if col.dtype == bool or np.issubdtype(col.dtype, np.integer):
-        values = col.astype(np.int64).tolist()
+        col = col.astype(np.int64)
+        if col.size:
+            lo, hi = int(col.min()), int(col.max())
+            if hi - lo < 4096:  # lam, n, valid: look the few texts up
+                table = np.array([str(v) for v in range(lo, hi + 1)], dtype=object)
+                return table[col - lo].tolist()
+        values = col.tolist()
     else:
         values = col.astype(np.float64).tolist()
     if not values:

@@ -28,12 +28,12 @@ contact are measured, each as a minimum distance:
     from the leave point to the start of the helix one period away.
 (c) straight segment of cable j - helix of cable i, in 3D: the helix is sampled at
     `cross_samples` (default 64) equally spaced wrap angles in [0, w_i], the best sample's
-    two neighbouring intervals are refined by golden-section search (40 iterations), and the
+    two neighbouring intervals are refined by golden-section search (60 iterations), and the
     smaller value is kept. The reported distance is that of actual points, so it is never
     below the true minimum, and it exceeds it by at most sqrt(a^2 + b_i^2) w_i / (2 (K - 1))
     (the helix's speed times half the sample spacing: the distance is 1-Lipschitz); that
     bound is returned as `cross_tol`. Where the true minimum lies in the refined bracket the
-    error is that of the search (about 1e-8 of the bracket).
+    error is that of the search (about 3e-13 of the bracket).
 
 The pair's distance is the smallest of (a), (b) and (c) (both orders in (c)); near the
 surface (c) measures 3D chords where (b) measures geodesics, so the pair's clearance is the
@@ -67,9 +67,9 @@ DEFAULT_CROSS_SAMPLES = 64
 # Numerical constants of this module (to move to wrapjax/_src/numerics.py, which another helper
 # is editing): two segments are treated as parallel (no interior closest point) where
 # |d1 x d2|^2 <= this * |d1|^2 |d2|^2 (sin^2 of their angle); golden-section iterations of (c)
-# (the bracket shrinks by 0.618^40 ~ 4e-9).
+# (the bracket shrinks by 0.618^60 ~ 3e-13).
 INTERFERENCE_PARALLEL_SIN2 = 1e-28
-INTERFERENCE_GOLDEN_ITERS = 40
+INTERFERENCE_GOLDEN_ITERS = 60
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0  # 1 / golden ratio
 
 
@@ -245,14 +245,26 @@ def _cross_distance(a, rA, h, lam, w, b, R, B, P, samples: int):
     hi = jnp.clip((kf + 1.0) * step, 0.0, w[:, None]) + jnp.zeros((m, m), w.dtype)
     lo, hi = jax.lax.stop_gradient(lo), jax.lax.stop_gradient(hi)
 
-    def body(_, bracket):
-        lo, hi = bracket
-        c = hi - _INV_PHI * (hi - lo)
-        d = lo + _INV_PHI * (hi - lo)
-        left = f(c) < f(d)
-        return jnp.where(left, lo, c), jnp.where(left, d, hi)
+    # Golden-section search, one new evaluation per iteration: (lo, hi) brackets, c < d the
+    # interior points with their values.
+    c0 = hi - _INV_PHI * (hi - lo)
+    d0 = lo + _INV_PHI * (hi - lo)
 
-    lo, hi = jax.lax.fori_loop(0, INTERFERENCE_GOLDEN_ITERS, body, (lo, hi))
+    def body(_, st):
+        lo, hi, c, d, fc, fd = st
+        left = fc < fd  # the minimum is in [lo, d]: d <- c, new c; else in [c, hi]
+        lo2 = jnp.where(left, lo, c)
+        hi2 = jnp.where(left, d, hi)
+        new = jnp.where(left, hi2 - _INV_PHI * (hi2 - lo2), lo2 + _INV_PHI * (hi2 - lo2))
+        fnew = f(new)
+        c2 = jnp.where(left, new, d)
+        d2 = jnp.where(left, c, new)
+        fc2 = jnp.where(left, fnew, fd)
+        fd2 = jnp.where(left, fc, fnew)
+        return lo2, hi2, c2, d2, fc2, fd2
+
+    st = jax.lax.fori_loop(0, INTERFERENCE_GOLDEN_ITERS, body, (lo, hi, c0, d0, f(c0), f(d0)))
+    lo, hi = st[0], st[1]
     r_ref = jax.lax.stop_gradient(0.5 * (lo + hi))
     D = jnp.minimum(d_best, f(r_ref))
     tol = jnp.sqrt(a * a + b * b)[:, None] * step / 2.0 + jnp.zeros((m, m), w.dtype)

@@ -168,7 +168,8 @@ def run(args) -> int:
         if meas["name"] == "wrench_closure_fraction"
         else f"{meas['name'].replace('_', ' ')} over the {meas['samples']} target poses"
     )
-    print(f"{label}: before {meas['before']:.4g}, after {meas['after']:.4g}")
+    fmt = ".3f" if meas["name"] == "wrench_closure_fraction" else ".4g"
+    print(f"{label}: before {meas['before']:{fmt}}, after {meas['after']:{fmt}}")
     if "wrench_closure_fraction" in result:
         wc = result["wrench_closure_fraction"]
         print(

@@ -812,8 +812,8 @@ def design_task(
     meas = obj.measure
     description = (
         f"{target.name} ({count} samples) from {rule}; objective {objective}; design variables "
-        f"{', '.join(params)} in P in [{', '.join(f'{x:.4g}' for x in np.atleast_1d(P_lo))}] .. "
-        f"[{', '.join(f'{x:.4g}' for x in np.atleast_1d(P_hi))}], h in [{h_lo:.4g}, "
+        f"{', '.join(params)}; P in the box [{', '.join(f'{x:.4g}' for x in np.atleast_1d(P_lo))}]"
+        f" .. [{', '.join(f'{x:.4g}' for x in np.atleast_1d(P_hi))}], h in [{h_lo:.4g}, "
         f"{h_hi:.4g}]; adam({lr:.4g}); measure: {meas.name}"
     )
     return DesignTask(

@@ -27,6 +27,7 @@ the iterations.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from typing import Any, NamedTuple
@@ -46,7 +47,7 @@ from wrapjax._src.numerics import (
 )
 from wrapjax._src.robot import Robot
 from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, _kinematics_all, step_bound
-from wrapjax._src.rotations import rot_z, validate_rotations
+from wrapjax._src.rotations import validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries
 
 __all__ = [
@@ -195,6 +196,22 @@ def log_so3(R: jax.Array) -> jax.Array:
     return f[..., None] * v
 
 
+def _solve3(A: jax.Array, b: jax.Array) -> jax.Array:
+    """x with A x = b for one symmetric 3 x 3 A (adjugate; elementwise, fuses under vmap)."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    c12 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    det = jnp.where(det != 0, det, jnp.finfo(A.dtype).tiny)
+    x0 = c00 * b[0] + c01 * b[1] + c02 * b[2]
+    x1 = c01 * b[0] + c11 * b[1] + c12 * b[2]
+    x2 = c02 * b[0] + c12 * b[1] + c22 * b[2]
+    return jnp.stack([x0, x1, x2]) / det
+
+
 def _orthonormalize(R: jax.Array) -> jax.Array:
     """One Newton step of the polar projection (removes accumulated rounding)."""
     return 1.5 * R - 0.5 * R @ jnp.swapaxes(R, -1, -2) @ R
@@ -260,10 +277,10 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
         grad = J.T @ r
         scale = jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny
         # Stationary (to xtol rad) when the undamped Gauss-Newton step is below xtol.
-        gn = jnp.linalg.solve(H + (jnp.finfo(dtype).eps * scale) * eye, grad)
+        gn = _solve3(H + (jnp.finfo(dtype).eps * scale) * eye, grad)
         # The step is still taken (it leaves an error of order xtol^2); frozen from the next.
         stationary = (jnp.linalg.norm(gn) <= xtol) | (cost <= floor) | (mu >= POSE_DAMPING_MAX)
-        delta = -jnp.linalg.solve(H + (mu * scale) * eye, grad)
+        delta = -_solve3(H + (mu * scale) * eye, grad)
         dn = jnp.linalg.norm(delta)
         delta = delta * jnp.minimum(1.0, POSE_MAX_STEP_RAD / jnp.maximum(dn, 1e-300))
         Rc = _orthonormalize(expm_so3(delta) @ R)
@@ -290,9 +307,7 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
     # The last iterate may itself be stationary (the test runs at the start of a step).
     H = e.jac.T @ e.jac
     r = e.length - L_meas
-    gn = jnp.linalg.solve(
-        H + (eps * (jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny)) * eye, e.jac.T @ r
-    )
+    gn = _solve3(H + (eps * (jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny)) * eye, e.jac.T @ r)
     done = done | (jnp.linalg.norm(gn) <= xtol) | (cost <= floor)
     return R, e, it, done
 
@@ -381,7 +396,8 @@ def _estimate(
     converged = stationary & (jax.lax.stop_gradient(residual) <= residual_tol) & jnp.all(valid)
     n = jnp.floor(e.w / (2 * math.pi)).astype(jnp.int32)
     n = jnp.where(e.lam == 0, 0, n)
-    return PoseEstimate(R_d, residual, errors, it, converged, cond, cov, e.lam, n, e.w, valid)
+    est = PoseEstimate(R_d, residual, errors, it, converged, cond, cov, e.lam, n, e.w, valid)
+    return est, stationary
 
 
 # --------------------------------------------------------------------------------------------
@@ -540,7 +556,7 @@ def pose_from_lengths(
     )
     xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
     phi_ref = cable_geometries(jax.lax.stop_gradient(robot), R0[None]).phi[0]
-    est = _estimate(
+    est, _ = _estimate(
         robot,
         L,
         R0,
@@ -634,7 +650,7 @@ def track(
         s, R_prev = carry
         L_t, rtol_t = xs
         phi_ref = cable_geometries(robot_ng, jax.lax.stop_gradient(R_prev)[None]).phi[0]
-        est = _estimate(
+        est, _ = _estimate(
             robot,
             L_t,
             R_prev,
@@ -735,6 +751,37 @@ def _branch_state(robot_ng, R, lam, n):
     return WrapState(lam, n, w, jnp.ones(lam.shape, bool))
 
 
+@functools.partial(jax.jit, static_argnames=("iterations", "xtol"))
+def _identify_batch(robot, L, lams, ns, starts, rtol, length_std, *, iterations, xtol):
+    """Every branch (B,) from every start (K,): PoseEstimate of (B, K, ...) and stationary."""
+
+    def one(lam, n, R0):
+        s = _branch_state(robot, R0, lam, n)
+        return _estimate(
+            robot,
+            L,
+            R0,
+            s,
+            s.w,  # unused (transitions=False)
+            transitions=False,
+            max_step_rad=DEFAULT_MAX_STEP_RAD,
+            iterations=iterations,
+            residual_tol=rtol,
+            length_std=length_std,
+            xtol=xtol,
+        )
+
+    return jax.vmap(jax.vmap(one, in_axes=(None, None, 0)), in_axes=(0, 0, None))(lams, ns, starts)
+
+
+@functools.partial(jax.jit, static_argnames=("substeps",))
+def _rollout_two(robot, R0, R1, lam, n, *, substeps):
+    from wrapjax._src.rollout import rollout
+
+    s = _branch_state(robot, R0, lam, n)
+    return rollout(robot, jnp.stack([R0, R1]), s, substeps=substeps)[1].length[1]
+
+
 def identify_state(
     robot: Robot,
     lengths: Any,
@@ -792,30 +839,22 @@ def identify_state(
     B, K = len(lams), len(starts)
     L = jnp.asarray(lengths, dtype)
     xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
-    robot_ng = jax.lax.stop_gradient(robot)
-
-    def one(lam, n, R0):
-        s = _branch_state(robot_ng, R0, lam, n)
-        return _estimate(
-            robot_ng,
-            L,
-            R0,
-            s,
-            s.w,  # unused (transitions=False)
-            transitions=False,
-            max_step_rad=DEFAULT_MAX_STEP_RAD,
-            iterations=iterations,
-            residual_tol=rtol,
-            length_std=length_std,
-            xtol=xtol,
-        )
-
-    f = jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, None, 0)), in_axes=(0, 0, None)))
-    est = f(jnp.asarray(lams), jnp.asarray(ns), jnp.asarray(starts, dtype))
+    est, stationary = _identify_batch(
+        jax.lax.stop_gradient(robot),
+        L,
+        jnp.asarray(lams),
+        jnp.asarray(ns),
+        jnp.asarray(starts, dtype),
+        jnp.asarray(rtol, dtype),
+        length_std,
+        iterations=iterations,
+        xtol=xtol,
+    )
     est = jax.tree_util.tree_map(np.asarray, est)
+    stationary = np.asarray(stationary).reshape(B * K)
     rtol_f = float(rtol)
     flat = jax.tree_util.tree_map(lambda x: x.reshape((B * K,) + x.shape[2:]), est)
-    ok = np.all(flat.valid, axis=1) & np.isfinite(flat.residual)
+    ok = np.all(flat.valid, axis=1) & np.isfinite(flat.residual) & stationary
     order = np.argsort(np.where(ok, flat.residual, np.inf), kind="stable")
     kept: list[StateCandidate] = []
     for idx in order:
@@ -825,7 +864,7 @@ def identify_state(
         dup = False
         for c in kept:
             if np.array_equal(c.lam, lam_i) and np.array_equal(c.n, n_i):
-                d = np.linalg.norm(np.asarray(log_so3(jnp.asarray(c.R.T @ R_i))))
+                d = np.linalg.norm(c.R - R_i) / math.sqrt(2.0)  # ~ the angle when small
                 if d < dedupe_rad:
                     dup = True
                     break
@@ -880,13 +919,11 @@ class SeparatingMotion(NamedTuple):
 
 
 def _predict_after(robot, cand: StateCandidate, R_delta):
-    import wrapjax._src.rollout as ro
-
-    R0 = jnp.asarray(cand.R, robot.P.dtype)
-    s = _branch_state(robot, R0, jnp.asarray(cand.lam, jnp.int32), jnp.asarray(cand.n, jnp.int32))
-    Rs = jnp.stack([R0, R0 @ jnp.asarray(R_delta, robot.P.dtype)])
-    _, out = ro.rollout(robot, Rs, s, substeps=8)
-    return np.asarray(out.length[1])
+    dt = robot.P.dtype
+    R0 = jnp.asarray(cand.R, dt)
+    lam = jnp.asarray(cand.lam, jnp.int32)
+    n = jnp.asarray(cand.n, jnp.int32)
+    return np.asarray(_rollout_two(robot, R0, R0 @ jnp.asarray(R_delta, dt), lam, n, substeps=8))
 
 
 def separating_motion(robot: Robot, candidates: Any, *, angle_deg: float = 2.0) -> SeparatingMotion:

@@ -79,7 +79,7 @@ for i in range(robot.m):
     print(f"cable {i + 1}: {text or 'no change'}")"""),
         new_markdown_cell("## Cable lengths against `theta_z` (cf. the paper's Fig. 12)"),
         new_code_cell("""\
-fig = plot_lengths(theta, out, title="Paper robot, trajectory 1")"""),
+fig = plot_lengths(theta, out, title="Paper robot, trajectory 1", unit=robot.units)"""),
         new_markdown_cell("""\
 ## 3D configuration
 
@@ -166,7 +166,7 @@ print("objective before/after:", np.round(res["objective"], 6))
 print(f"WC fraction on the target: {res['measure']['before']:.3f} -> "
       f"{res['measure']['after']:.3f}")
 for tilt, count in ((45.0, 481), (40.0, 121), (50.0, 121)):
-    check = design.cone_target(tilt, count=count)
+    check = design.cone_target(tilt, count=count, lam0=task.target.lam0)
     print(f"cone {tilt:g} deg, {count} poses: {design.closure_fraction(task.robot, check):.3f}"
           f" -> {design.closure_fraction(new, check):.3f}")"""),
         new_code_cell("""\
@@ -222,14 +222,18 @@ fig = plot_configuration(new, task.target.R[0], out1,
 ## Save and reload
 
 The optimised robot is written as TOML with the initial-state rule (directions and turns at
-the first target pose), and loads back exactly."""),
+the first target pose), here into a temporary folder, and loads back exactly."""),
         new_code_cell("""\
-wj.save_robot(new, "paper_optimised.toml", lam=task.target.lam0, n=task.target.n0,
+import tempfile
+from pathlib import Path
+
+path = Path(tempfile.mkdtemp(prefix="wrapjax_nb03_")) / "paper_optimised.toml"
+wj.save_robot(new, path, lam=task.target.lam0, n=task.target.n0,
               name="paper, optimised for the 45 deg cone", units="cm")
-again = wj.load_robot("paper_optimised.toml")
+again = wj.load_robot(path)
 assert np.array_equal(np.asarray(again.P), np.asarray(new.P))
 assert design.closure_fraction(again, task.target) == res["measure"]["after"]
-print(open("paper_optimised.toml").read()[:400])"""),
+print(path.read_text()[:400])"""),
     ]
     return new_notebook(cells=cells, metadata=_metadata())
 

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff not installed")
 def test_ruff_check():
     r = subprocess.run(
-        ["ruff", "check", "wrapjax", "tests", "benchmarks"],
+        ["ruff", "check", "wrapjax", "tests", "benchmarks", "notebooks/_make_notebooks.py"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -24,7 +24,15 @@ def test_ruff_check():
 @pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff not installed")
 def test_ruff_format():
     r = subprocess.run(
-        ["ruff", "format", "--check", "wrapjax", "tests", "benchmarks"],
+        [
+            "ruff",
+            "format",
+            "--check",
+            "wrapjax",
+            "tests",
+            "benchmarks",
+            "notebooks/_make_notebooks.py",
+        ],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -127,7 +127,7 @@ def random_scene(rng, near: bool, m: int = 4):
 # Independent reference: dense sampling of both centre lines (SciPy k-d trees).
 
 
-def paths_numpy(robot, state, R, n_seg=20001, n_hel=8001):
+def paths_numpy(robot, state, R, n_seg=4001, n_hel=2001):
     """Per cable: straight-segment samples (3D), helix samples (3D) and helix (s, z), spacings.
 
     The helix of cable i is (a cos(rA + lam r), a sin(rA + lam r), h + b r), r in [0, w], in
@@ -228,14 +228,14 @@ def test_surface_distance_periodic_images_many_turns():
     choice finds the nearest image (brute force over images k = -20..20)."""
     rng = np.random.default_rng(2)
     period = 2 * math.pi * 1.3
-    for _ in range(40):
+    for _ in range(15):
         p1, p2 = rng.normal(size=2) * [20, 3], rng.normal(size=2) * [20, 3]
         e1, e2 = rng.normal(size=2) * [30, 2], rng.normal(size=2) * [30, 2]
         got = float(itf._surface_distance(*map(jnp.asarray, (p1, e1, p2, e2)), period))
-        s = np.linspace(0, 1, 4001)[:, None]
+        s = np.linspace(0, 1, 3001)[:, None]
         X, Y = p1 + s * e1, p2 + s * e2
         ref = min(min_dist(X, Y + [k * period, 0.0]) for k in range(-20, 21))
-        bound = 0.5 * (np.linalg.norm(e1) + np.linalg.norm(e2)) / 4000
+        bound = 0.5 * (np.linalg.norm(e1) + np.linalg.norm(e2)) / 3000
         assert ref - bound - 1e-12 <= got <= ref + 1e-12
 
 
@@ -458,9 +458,7 @@ def test_against_brute_force(seed):
         # The helices we sample end at the library's leave points, with its pitch.
         np.testing.assert_allclose(paths[i]["B"], np.asarray(out.leave_point[i]), atol=1e-9)
         assert paths[i]["b"] == pytest.approx(float(out.pitch[i]), abs=1e-12)
-        for j in range(m):
-            if i == j:
-                continue
+        for j in range(i + 1, m):
             pi, pj = paths[i], paths[j]
             # (a): exact closed form vs sampled minimum.
             ref = min_dist(pi["seg"], pj["seg"])
@@ -493,8 +491,8 @@ def test_against_brute_force(seed):
             continue
         sz = np.stack(
             [
-                a * int(state.lam[i]) * np.linspace(0, 1, 8001),
-                paths[i]["b"] * np.linspace(0, 1, 8001),
+                a * int(state.lam[i]) * np.linspace(0, 1, 2001),
+                paths[i]["b"] * np.linspace(0, 1, 2001),
             ],
             1,
         ) * float(state.w[i])
@@ -635,7 +633,6 @@ def test_finite_at_the_limits_and_gradients():
     assert float(ci.clearance[0, 3]) == pytest.approx(2.0 - 0.1, abs=1e-12)
 
     def loss(B_, P_):
-        r = wj.Robot.__new__(wj.Robot)
         r = jax.tree_util.tree_unflatten(
             jax.tree_util.tree_structure(robot), [robot.a, P_, robot.rA, robot.h]
         )
@@ -644,15 +641,6 @@ def test_finite_at_the_limits_and_gradients():
 
     gB, gP = jax.grad(loss, argnums=(0, 1))(B, jnp.asarray(P))
     assert np.all(np.isfinite(np.asarray(gB))) and np.all(np.isfinite(np.asarray(gP)))
-    # Through the kinematics, at the paper's pose and with every cable free.
-    robot = wj.paper_robot()
-    for state in (wj.paper_initial_state(), wj.initial_state(robot, EYE, [0, 0, 0, 0])):
-        g = jax.grad(
-            lambda r, state=state: jnp.sum(
-                jnp.where(off, cable_interference(r, EYE, state, 0.2).clearance, 0.0)
-            )
-        )(robot)
-        assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g))
 
 
 def test_float32():

@@ -232,6 +232,16 @@ def _cross_distance(a, rA, h, lam, w, b, R, B, P, samples: int):
         pts = _helix_world(r, a, *hp[:2], hp[2], hp[3], R)
         return _point_segment_distance(pts, seg0, segd)
 
+    # The search only needs values: it runs on gradient-free copies (so reverse mode does not
+    # go through the loop); the gradient is that of the final evaluation at the point found.
+    ng = jax.lax.stop_gradient
+    hp_ng = tuple(ng(x) for x in hp)
+    a_ng, R_ng, seg0_ng, segd_ng = ng(a), ng(R), ng(seg0), ng(segd)
+
+    def f_ng(r):
+        pts = _helix_world(r, a_ng, *hp_ng[:2], hp_ng[2], hp_ng[3], R_ng)
+        return _point_segment_distance(pts, seg0_ng, segd_ng)
+
     r_s = w[:, None, None] * frac  # (m_i, 1, K)
     pts = _helix_world(
         r_s, a, rA[:, None, None], h[:, None, None], lam[:, None, None], b[:, None, None], R
@@ -243,7 +253,7 @@ def _cross_distance(a, rA, h, lam, w, b, R, B, P, samples: int):
     kf = kbest.astype(w.dtype)
     lo = jnp.clip((kf - 1.0) * step, 0.0, w[:, None]) + jnp.zeros((m, m), w.dtype)
     hi = jnp.clip((kf + 1.0) * step, 0.0, w[:, None]) + jnp.zeros((m, m), w.dtype)
-    lo, hi = jax.lax.stop_gradient(lo), jax.lax.stop_gradient(hi)
+    lo, hi = ng(lo), ng(hi)
 
     # Golden-section search, one new evaluation per iteration: (lo, hi) brackets, c < d the
     # interior points with their values.
@@ -256,14 +266,14 @@ def _cross_distance(a, rA, h, lam, w, b, R, B, P, samples: int):
         lo2 = jnp.where(left, lo, c)
         hi2 = jnp.where(left, d, hi)
         new = jnp.where(left, hi2 - _INV_PHI * (hi2 - lo2), lo2 + _INV_PHI * (hi2 - lo2))
-        fnew = f(new)
+        fnew = f_ng(new)
         c2 = jnp.where(left, new, d)
         d2 = jnp.where(left, c, new)
         fc2 = jnp.where(left, fnew, fd)
         fd2 = jnp.where(left, fc, fnew)
         return lo2, hi2, c2, d2, fc2, fd2
 
-    st = jax.lax.fori_loop(0, INTERFERENCE_GOLDEN_ITERS, body, (lo, hi, c0, d0, f(c0), f(d0)))
+    st = jax.lax.fori_loop(0, INTERFERENCE_GOLDEN_ITERS, body, (lo, hi, c0, d0, f_ng(c0), f_ng(d0)))
     lo, hi = st[0], st[1]
     r_ref = jax.lax.stop_gradient(0.5 * (lo + hi))
     D = jnp.minimum(d_best, f(r_ref))

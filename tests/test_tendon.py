@@ -288,3 +288,134 @@ def test_wrapped_jacobian_matches_central_differences(wrap_eval):
         model, jnp.asarray(Q[:n]), jax.tree_util.tree_map(lambda x: x[:n], WrapSegmentState(*st))
     )
     np.testing.assert_allclose(J[:n], J_fd, rtol=0, atol=1e-7)
+
+
+def smooth_trajectory(m: mujoco.MjModel, T: int, rng: np.random.Generator):
+    """(T, nq) trajectory q(t) = q0 (+) s(t) v with a smooth s in [0, 1] (so q[t+1] = q[t] (+)
+    (s[t+1] - s[t]) v exactly), 1-dof joints kept inside their ranges; returns (Q, ds, v)."""
+    q0 = random_qpos(m, 1, rng)[0]
+    lo = np.full(m.nv, -1.5)
+    hi = np.full(m.nv, 1.5)
+    for j in range(m.njnt):
+        if m.jnt_limited[j] and m.jnt_type[j] in (2, 3):  # slide, hinge
+            a, d = m.jnt_qposadr[j], m.jnt_dofadr[j]
+            q0[a] = rng.uniform(*m.jnt_range[j])
+            lo[d], hi[d] = m.jnt_range[j][0] - q0[a], m.jnt_range[j][1] - q0[a]
+    v = rng.uniform(lo, hi)
+    s = 0.5 - 0.5 * np.cos(np.pi * np.linspace(0.0, 1.0, T))
+    Q = np.zeros((T, m.nq))
+    for t in range(T):
+        mujoco.mj_integratePos(m, qt := q0.copy(), v, s[t])
+        Q[t] = qt
+    return Q, np.diff(s), v
+
+
+@pytest.fixture(scope="module")
+def wrap_model():
+    return mujoco.MjModel.from_xml_string(WRAP_XML), wj.load_mjcf(WRAP_XML)
+
+
+rollout_jit = jax.jit(wj.tendon_rollout)
+
+
+def test_rollout_dense_trajectory_is_continuous_with_its_jacobian(wrap_model):
+    """Along dense smooth trajectories every valid step changes each length by what the
+    Jacobian predicts (to second order): no snapping through the wrap transitions. The steps
+    are dense (wrap angles move by < 0.01 rad per sample), so max_step_rad = 0.05 rad."""
+    m, model = wrap_model
+    rng = np.random.default_rng(30)
+    n_change, n_valid = 0, 0
+    for _ in range(3):
+        Q, ds, v = smooth_trajectory(m, 1500, rng)
+        st0 = wj.tendon_state(model, jnp.asarray(Q[0]))
+        _, out = rollout_jit(model, jnp.asarray(Q), st0, max_step_rad=0.05)
+        L, J, side = np.asarray(out.length), np.asarray(out.jacobian), np.asarray(out.side)
+        valid = np.asarray(out.valid)
+        ok = valid[1:] & valid[:-1]  # (T - 1, ntendon) steps between two valid samples
+        ten = np.asarray([w.tendon for w in model.wrap_segments])
+        changed = side[1:] != side[:-1]
+        n_change += int(np.sum(changed & ok[:, ten]))
+        n_valid += int(ok.sum())
+        dL = np.diff(L, axis=0)
+        dv = ds[:, None] * v[None, :]  # (T - 1, nv) tangent step
+        pred0 = np.einsum("tiv,tv->ti", J[:-1], dv)
+        pred_trap = 0.5 * (pred0 + np.einsum("tiv,tv->ti", J[1:], dv))
+        step = np.abs(dv).max()
+        assert np.all((np.abs(dL) <= np.abs(pred0) + 50 * step**2)[ok])
+        assert np.abs(dL - pred_trap)[ok].max() <= 50 * step**2
+    assert n_valid > 0.6 * 3 * 1499 * model.ntendon
+    assert n_change >= 3  # the trajectories go through wrap transitions while valid
+
+
+def test_rollout_agrees_with_mujoco_where_the_side_is_mujocos(wrap_model):
+    m, model = wrap_model
+    Q, _, _ = smooth_trajectory(m, 400, np.random.default_rng(31))
+    st0 = wj.tendon_state(model, jnp.asarray(Q[0]))
+    _, out = rollout_jit(model, jnp.asarray(Q), st0)
+    L_ref, J_ref = mujoco_tendons(m, Q)
+    _, _, _, st = ours_memoryless(model, jnp.asarray(np.concatenate([Q] * 3)[:N_Q]))
+    same = np.asarray(out.side) == np.asarray(st.side)[: len(Q)]
+    ten = np.asarray([w.tendon for w in model.wrap_segments])
+    rows = np.ones((len(Q), model.ntendon), bool)
+    for k, t in enumerate(ten):
+        rows[:, t] &= same[:, k]
+    assert rows.mean() > 0.5
+    np.testing.assert_allclose(np.asarray(out.length)[rows], L_ref[rows], rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(out.jacobian)[rows], J_ref[rows], rtol=0, atol=1e-9)
+
+
+def test_rollout_vmap_equals_loop(wrap_model):
+    m, model = wrap_model
+    rng = np.random.default_rng(32)
+    Qs = np.stack([smooth_trajectory(m, 60, rng)[0] for _ in range(3)])
+    st0 = jax.vmap(lambda q: wj.tendon_state(model, q))(jnp.asarray(Qs[:, 0]))
+    st_b, out_b = jax.jit(jax.vmap(lambda Q, s: wj.tendon_rollout(model, Q, s)))(Qs, st0)
+    for i in range(3):
+        s_i = jax.tree_util.tree_map(lambda x, i=i: x[i], st0)
+        st_i, out_i = rollout_jit(model, jnp.asarray(Qs[i]), s_i)
+        for a, b in zip(out_i, out_b, strict=True):
+            np.testing.assert_allclose(np.asarray(b[i]), np.asarray(a), rtol=1e-13, atol=1e-15)
+        for a, b in zip(st_i, st_b, strict=True):
+            np.testing.assert_allclose(np.asarray(b[i]), np.asarray(a), rtol=1e-13)
+
+
+def _with_leaves(model, **changes):
+    leaves, treedef = jax.tree_util.tree_flatten(model)
+    names = ["body_pos", "body_quat", "jnt_axis", "jnt_pos", "jnt_range", "qpos0", "site_pos"]
+    names += ["site_quat", "wrap_pos", "wrap_quat", "wrap_radius", "pulley_divisor"]
+    leaves = [changes.get(n, x) for n, x in zip(names, leaves, strict=True)]
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def test_rollout_gradients_wrt_sites_and_radii_match_finite_differences(wrap_model):
+    m, model = wrap_model
+    Q, _, _ = smooth_trajectory(m, 40, np.random.default_rng(33))
+    Q = jnp.asarray(Q)
+    st0 = wj.tendon_state(model, Q[0])
+    w = jnp.asarray(np.random.default_rng(34).normal(size=(40, model.ntendon)))
+
+    @jax.jit
+    def loss(site_pos, radius):
+        mod = _with_leaves(model, site_pos=site_pos, wrap_radius=radius)
+        _, out = wj.tendon_rollout(mod, Q, st0)
+        return jnp.sum(w * out.length)
+
+    g_site, g_rad = jax.grad(loss, argnums=(0, 1))(model.site_pos, model.wrap_radius)
+    h = 1e-6
+    rng = np.random.default_rng(35)
+    for _ in range(6):
+        i, k = int(rng.integers(model.nsite)), int(rng.integers(3))
+        e = jnp.zeros_like(model.site_pos).at[i, k].set(h)
+        fd = (
+            loss(model.site_pos + e, model.wrap_radius)
+            - loss(model.site_pos - e, model.wrap_radius)
+        ) / (2 * h)
+        np.testing.assert_allclose(g_site[i, k], fd, rtol=1e-6, atol=1e-7)
+    for i in range(model.wrap_radius.shape[0]):
+        e = jnp.zeros_like(model.wrap_radius).at[i].set(h)
+        fd = (
+            loss(model.site_pos, model.wrap_radius + e)
+            - loss(model.site_pos, model.wrap_radius - e)
+        ) / (2 * h)
+        np.testing.assert_allclose(g_rad[i], fd, rtol=1e-6, atol=1e-7)
+        assert abs(float(g_rad[i])) > 1e-3  # the radii matter along this trajectory

@@ -25,6 +25,7 @@ from wrapjax._src.numerics import safe_norm_components
 from wrapjax._src.tree.kinematics import (
     body_poses,
     integrate_pos,
+    matTvec,
     site_positions,
     surface_frames,
 )
@@ -123,7 +124,7 @@ def _wrap_geometry(model: Model, sites, gpos, gmat) -> WrapGeometry:
     c, R = gpos[surf], gmat[surf]
 
     def local(x):
-        return jnp.einsum("wji,wj->wi", R, x - c)
+        return matTvec(R, x - c)
 
     p0 = local(sites[_idx([w.site0 for w in ws])])
     p1 = local(sites[_idx([w.site1 for w in ws])])

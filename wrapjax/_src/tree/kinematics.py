@@ -72,6 +72,17 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
     )
 
 
+def matvec(R: jax.Array, v: jax.Array) -> jax.Array:
+    """R v for (..., 3, 3) R and (..., 3) v (elementwise products: no dot_general, which keeps
+    nested vmap/jacfwd of tiny 3x3 products cheap and robust)."""
+    return jnp.sum(R * v[..., None, :], axis=-1)
+
+
+def matTvec(R: jax.Array, v: jax.Array) -> jax.Array:
+    """R^T v for (..., 3, 3) R and (..., 3) v."""
+    return jnp.sum(R * v[..., :, None], axis=-2)
+
+
 def _normalize4(q: jax.Array) -> jax.Array:
     """q / |q| with the identity for |q| = 0 (MuJoCo's mju_normalize4), finite gradients."""
     sq = jnp.sum(q * q, axis=-1, keepdims=True)
@@ -121,7 +132,7 @@ def body_poses(model: Model, q: jax.Array) -> BodyPoses:
 
 def _compose(p1, q1, p2, q2):
     """(p1, q1) o (p2, q2) for rigid transforms with positions (..., 3), quaternions (..., 4)."""
-    return p1 + jnp.einsum("...ij,...j->...i", quat_to_mat(q1), p2), quat_mul(q1, q2)
+    return p1 + matvec(quat_to_mat(q1), p2), quat_mul(q1, q2)
 
 
 def _plan(model: Model):
@@ -164,7 +175,7 @@ def _world_transforms(model: Model, q: jax.Array):
         else:
             rot = _normalize4(q[a[:, None] + np.arange(4)])
         anchor = model.jnt_pos[idx]
-        jp = jp.at[idx].set(anchor - jnp.einsum("jik,jk->ji", quat_to_mat(rot), anchor))
+        jp = jp.at[idx].set(anchor - matvec(quat_to_mat(rot), anchor))
         jq = jq.at[idx].set(rot)
     # Local transforms: body offset, then the body's joints in order.
     lp, lq = model.body_pos, model.body_quat
@@ -194,7 +205,7 @@ def site_positions(model: Model, poses: BodyPoses) -> jax.Array:
     b = jnp.asarray(model.site_body, dtype=jnp.int32)
     if model.nsite == 0:
         return jnp.zeros((0, 3), poses.xpos.dtype)
-    return poses.xpos[b] + jnp.einsum("sij,sj->si", poses.xmat[b], model.site_pos)
+    return poses.xpos[b] + matvec(poses.xmat[b], model.site_pos)
 
 
 def surface_frames(model: Model, poses: BodyPoses) -> tuple[jax.Array, jax.Array]:
@@ -204,8 +215,10 @@ def surface_frames(model: Model, poses: BodyPoses) -> tuple[jax.Array, jax.Array
         dt = poses.xpos.dtype
         return jnp.zeros((0, 3), dt), jnp.zeros((0, 3, 3), dt)
     b = jnp.asarray(model.wrap_body, dtype=jnp.int32)
-    pos = poses.xpos[b] + jnp.einsum("sij,sj->si", poses.xmat[b], model.wrap_pos)
-    mat = jnp.einsum("sij,sjk->sik", poses.xmat[b], quat_to_mat(model.wrap_quat))
+    pos = poses.xpos[b] + matvec(poses.xmat[b], model.wrap_pos)
+    mat = jnp.sum(
+        poses.xmat[b][..., :, :, None] * quat_to_mat(model.wrap_quat)[..., None, :, :], axis=-2
+    )
     return pos, mat
 
 

@@ -1,0 +1,133 @@
+"""load_mjcf: conversion of compiled MuJoCo models, and clear refusals (issue 9)."""
+
+import os
+
+import mujoco
+import numpy as np
+import pytest
+
+import wrapjax as wj
+
+MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models", "legacy")
+
+BASE = """
+<mujoco>
+  <compiler boundmass="0.001" boundinertia="1e-6"/>
+  <worldbody>
+    <site name="w0" pos="0.5 0 0"/>
+    <body name="b" {body_attr}>
+      <joint name="j" type="hinge" axis="0 0 1"/>
+      <geom name="cyl" type="cylinder" size="0.1 0.3"/>
+      <geom name="box" type="box" size="0.1 0.1 0.1" pos="0 0 1"/>
+      <site name="out" pos="0.3 0 0"/>
+      <site name="in" pos="0.05 0 0"/>
+      <site name="s1" pos="-0.4 0.1 0"/>
+    </body>
+    <body name="other"><site name="far" pos="1 1 1"/></body>
+  </worldbody>
+  <tendon>{tendon}</tendon>
+</mujoco>
+"""
+
+
+def xml(tendon: str, body_attr: str = "") -> str:
+    return BASE.format(tendon=tendon, body_attr=body_attr)
+
+
+def test_converts_sizes_and_paths():
+    src = xml(
+        '<spatial name="t"><site site="w0"/><geom geom="cyl" sidesite="out"/><site site="s1"/>'
+        '<pulley divisor="2.5"/><site site="w0"/><site site="far"/></spatial>'
+    )
+    m = mujoco.MjModel.from_xml_string(src)
+    for source in (src, m):
+        model = wj.load_mjcf(source)
+        assert (model.nbody, model.njnt, model.nq, model.nv, model.nsite) == (
+            m.nbody,
+            m.njnt,
+            m.nq,
+            m.nv,
+            m.nsite,
+        )
+        assert model.tendon_names == ("t",) and model.wrap_names == ("cyl",)
+        assert model.wrap_type == ("cylinder",)
+        np.testing.assert_allclose(model.wrap_radius, [0.1])
+        np.testing.assert_allclose(model.pulley_divisor, [2.5])
+        kinds = [e.kind for e in model.tendons[0]]
+        assert kinds == ["site", "wrap", "site", "pulley", "site", "site"]
+        assert model.tendons[0][1].sidesite == model.site_names.index("out")
+        assert [w.pulley for w in model.straight_segments] == [0]
+        assert len(model.wrap_segments) == 1
+
+
+def test_loads_from_a_file(tmp_path):
+    p = tmp_path / "m.xml"
+    p.write_text(xml('<spatial><site site="w0"/><site site="s1"/></spatial>'))
+    assert wj.load_mjcf(p).ntendon == 1
+    assert wj.load_mjcf(str(p)).ntendon == 1
+
+
+@pytest.mark.parametrize(
+    "tendon, body_attr, match",
+    [
+        (
+            '<fixed name="fx"><joint joint="j" coef="1"/></fixed>',
+            "",
+            r"tendon 1 \('fx'\), path element 1: fixed tendons \(joint 'j'\)",
+        ),
+        (
+            '<spatial name="ins"><site site="w0"/><geom geom="cyl" sidesite="in"/>'
+            '<site site="s1"/></spatial>',
+            "",
+            r"tendon 1 \('ins'\), path element 2: sidesite .*'in'.* inside .*inside wrapping",
+        ),
+        (
+            '<spatial><site site="w0"/><geom geom="cyl" sidesite="far"/><site site="s1"/>'
+            "</spatial>",
+            "",
+            r"tendon 1, path element 2: sidesite .*'far'.* another body",
+        ),
+        (
+            '<spatial><site site="w0"/><site site="s1"/></spatial>',
+            'mocap="true"',
+            r"body 2 \('b'\): mocap bodies are not supported",
+        ),
+    ],
+)
+def test_refuses_unsupported_features_by_name(tendon, body_attr, match):
+    src = xml(tendon, body_attr)
+    if body_attr:  # a mocap body cannot have joints
+        src = src.replace('<joint name="j" type="hinge" axis="0 0 1"/>', "")
+    with pytest.raises(ValueError, match=match):
+        wj.load_mjcf(src)
+
+
+def test_other_geom_types_in_tendons_are_refused_by_mujoco_or_us():
+    src = xml('<spatial><site site="w0"/><geom geom="box"/><site site="s1"/></spatial>')
+    with pytest.raises(ValueError, match="box|geom"):
+        wj.load_mjcf(src)
+
+
+def test_bad_sources():
+    with pytest.raises(FileNotFoundError, match="no_such.xml: no such MJCF file"):
+        wj.load_mjcf("no_such.xml")
+    with pytest.raises(ValueError, match="MJCF XML string: MuJoCo could not compile it"):
+        wj.load_mjcf("<mujoco><worldbody><body><joint type='nope'/></body></worldbody></mujoco>")
+    with pytest.raises(TypeError, match="expected a file path, an XML string or a mujoco"):
+        wj.load_mjcf(3.0)
+
+
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "elbow/myoelbow_1dof6muscles.xml",
+        "elbow/myoelbow_2dof6muscles.xml",
+        "finger/myofinger_v0.xml",
+        "finger/motorfinger_v0.xml",
+    ],
+)
+def test_myo_sim_legacy_models_load(rel):
+    m = mujoco.MjModel.from_xml_path(os.path.join(MYO, rel))
+    model = wj.load_mjcf(os.path.join(MYO, rel))
+    assert model.ntendon == m.ntendon > 0 and model.nwrap > 0
+    assert (model.nq, model.nv) == (m.nq, m.nv)

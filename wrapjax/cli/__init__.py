@@ -21,7 +21,7 @@ import os
 import re
 import sys
 
-_SUBCOMMANDS = ("paper", "rollout", "workspace", "design")
+_SUBCOMMANDS = ("paper", "rollout", "workspace", "design", "pose")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -149,7 +149,7 @@ def run(args) -> int:
     if args.out:
         # The initial-state rule travels with the robot: directions and turns at the first pose.
         lam_out, n_out = task.target.rule(new)
-        save_robot(new, args.out, lam=lam_out, n=n_out, name="design", units=None)
+        save_robot(new, args.out, lam=lam_out, n=n_out)
         result["out"] = str(Path(args.out))
     if notes:
         result["notes"] = notes

@@ -50,7 +50,7 @@ def run(args) -> int:
         outdir.mkdir(parents=True, exist_ok=True)
         name = "trajectory1" if args.trajectory == "z" else "trajectory2"
         f1 = outdir / f"paper_{name}_lengths.png"
-        plot_lengths(theta, out, f1, title=f"Paper robot, {name}")
+        plot_lengths(theta, out, f1, title=f"Paper robot, {name}", unit=robot.units)
         f2 = outdir / f"paper_{name}_final.png"
         last = jax.tree_util.tree_map(lambda x: x[-1], out)
         plot_configuration(robot, R[-1], last, f2, title=f"theta_z = {theta[-1]:g} deg")

@@ -162,17 +162,16 @@ def run(args) -> int:
     if args.substeps < 1:
         raise ValueError(f"--substeps: expected an integer >= 1, got {args.substeps}")
     dtype = jax.numpy.float32 if args.float32 else None
-    robot = wj.load_robot(args.robot, dtype=dtype)
-    spec = wj.load_initial(args.robot)
     traj = load_trajectory(args.trajectory)
+    R = traj.R
+    validate_rotations(R, name=f"{traj.path}: rotations")
+    # The file's state holds at the first sample; errors name the file, cable and key.
+    robot, state0 = wj.load(args.robot, R0=R[0], dtype=dtype)[:2]
     if traj.header_line and not args.quiet:
         print(
             f"wrapjax rollout: {traj.path}: first line read as a header: {', '.join(traj.columns)}",
             file=sys.stderr,
         )
-    R = traj.R
-    validate_rotations(R, name=f"{traj.path}: rotations")
-    state0 = wj.initial_state(robot, R[0], spec["lam"], spec["n"], wrap_angle=spec["wrap_angle"])
     extras = tuple(
         f for f, on in (("pitch", args.pitch), ("leave_point", args.leave_point),
                         ("jacobian", args.jacobian)) if on

@@ -485,9 +485,9 @@ def optimize(
     best = None  # (step, robot, (objective, measure))
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from wrapjax._src.progress import progress_bar
 
-        bar = tqdm(total=steps, desc="design", leave=False)
+        bar = progress_bar(total=steps, desc="design", unit="step", leave=False)
     try:
         for k in range(steps + 1):
             val, g, gn = evaluate(current)

@@ -279,7 +279,11 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
         # Stationary (to xtol rad) when the undamped Gauss-Newton step is below xtol.
         gn = _solve3(H + (jnp.finfo(dtype).eps * scale) * eye, grad)
         # The step is still taken (it leaves an error of order xtol^2); frozen from the next.
+        # Or when the decrease the Gauss-Newton step predicts, g^T H^-1 g / 2, is below the
+        # rounding level of the cost (noisy lengths: no further step can be verified).
+        rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
         stationary = (jnp.linalg.norm(gn) <= xtol) | (cost <= floor) | (mu >= POSE_DAMPING_MAX)
+        stationary = stationary | (0.5 * jnp.dot(grad, gn) <= rounding)
         delta = -_solve3(H + (mu * scale) * eye, grad)
         dn = jnp.linalg.norm(delta)
         delta = delta * jnp.minimum(1.0, POSE_MAX_STEP_RAD / jnp.maximum(dn, 1e-300))
@@ -308,7 +312,9 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
     H = e.jac.T @ e.jac
     r = e.length - L_meas
     gn = _solve3(H + (eps * (jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny)) * eye, e.jac.T @ r)
+    rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
     done = done | (jnp.linalg.norm(gn) <= xtol) | (cost <= floor)
+    done = done | (0.5 * jnp.dot(e.jac.T @ r, gn) <= rounding)
     return R, e, it, done
 
 

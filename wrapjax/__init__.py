@@ -48,6 +48,17 @@ from wrapjax._src.jacobian import jacobian_closed_form as jacobian_closed_form
 from wrapjax._src.paper import paper_initial_state as paper_initial_state
 from wrapjax._src.paper import paper_robot as paper_robot
 from wrapjax._src.paper import paper_trajectory as paper_trajectory
+from wrapjax._src.pose import PoseEstimate as PoseEstimate
+from wrapjax._src.pose import PoseInputError as PoseInputError
+from wrapjax._src.pose import SeparatingMotion as SeparatingMotion
+from wrapjax._src.pose import StateCandidate as StateCandidate
+from wrapjax._src.pose import StateIdentification as StateIdentification
+from wrapjax._src.pose import TrackOutput as TrackOutput
+from wrapjax._src.pose import identify_state as identify_state
+from wrapjax._src.pose import pose_from_lengths as pose_from_lengths
+from wrapjax._src.pose import resolve_state as resolve_state
+from wrapjax._src.pose import separating_motion as separating_motion
+from wrapjax._src.pose import track as track
 from wrapjax._src.robot import Robot as Robot
 from wrapjax._src.rollout import RolloutOutput as RolloutOutput
 from wrapjax._src.rollout import pose_kinematics as pose_kinematics

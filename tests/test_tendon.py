@@ -1,5 +1,6 @@
 """Spatial tendon lengths, Jacobians and rollouts of MJCF models against MuJoCo (issue 9)."""
 
+import functools
 import os
 
 import jax
@@ -170,16 +171,16 @@ def test_sites_jacobian_matches_central_differences(sites_model, sites_eval):
     np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-8)
 
 
-def test_tendon_rollout_without_wraps_is_the_pointwise_result(sites_model):
+def test_tendon_rollout_without_wraps_is_the_pointwise_result(sites_model, sites_eval):
     m, model = sites_model
-    Q = jnp.asarray(random_qpos(m, 30, np.random.default_rng(13)))
+    Q, _, (L, J, _, _) = sites_eval
+    Q = jnp.asarray(Q)
     st0 = wj.tendon_state(model, Q[0])
     st_T, out = jax.jit(wj.tendon_rollout)(model, Q, st0)
-    L, J, _, _ = ours_memoryless(model, Q)
     np.testing.assert_allclose(out.length, L, rtol=1e-14)
     np.testing.assert_allclose(out.jacobian, J, rtol=0, atol=1e-14)
-    assert out.length.shape == (30, 3) and out.jacobian.shape == (30, 3, m.nv)
-    assert out.side.shape == (30, 0) and np.all(out.valid)
+    assert out.length.shape == (N_Q, 3) and out.jacobian.shape == (N_Q, 3, m.nv)
+    assert out.side.shape == (N_Q, 0) and np.all(out.valid)
     assert st_T.side.shape == (0,)
 
 
@@ -315,20 +316,23 @@ def wrap_model():
     return mujoco.MjModel.from_xml_string(WRAP_XML), wj.load_mjcf(WRAP_XML)
 
 
-rollout_jit = jax.jit(wj.tendon_rollout)
+# Dense trajectories (wrap angles move by < 0.01 rad per sample): max_step_rad = 0.05 rad.
+MAX_STEP_RAD = 0.05
+rollout_jit = jax.jit(functools.partial(wj.tendon_rollout, max_step_rad=MAX_STEP_RAD))
+# One trajectory length for every rollout of the wrap model (one compilation).
+T_ROLL = 500
 
 
 def test_rollout_dense_trajectory_is_continuous_with_its_jacobian(wrap_model):
     """Along dense smooth trajectories every valid step changes each length by what the
-    Jacobian predicts (to second order): no snapping through the wrap transitions. The steps
-    are dense (wrap angles move by < 0.01 rad per sample), so max_step_rad = 0.05 rad."""
+    Jacobian predicts (to second order): no snapping through the wrap transitions."""
     m, model = wrap_model
     rng = np.random.default_rng(30)
     n_change, n_valid = 0, 0
     for _ in range(3):
-        Q, ds, v = smooth_trajectory(m, 1500, rng)
+        Q, ds, v = smooth_trajectory(m, T_ROLL, rng)
         st0 = wj.tendon_state(model, jnp.asarray(Q[0]))
-        _, out = rollout_jit(model, jnp.asarray(Q), st0, max_step_rad=0.05)
+        _, out = rollout_jit(model, jnp.asarray(Q), st0)
         L, J, side = np.asarray(out.length), np.asarray(out.jacobian), np.asarray(out.side)
         valid = np.asarray(out.valid)
         ok = valid[1:] & valid[:-1]  # (T - 1, ntendon) steps between two valid samples
@@ -343,13 +347,13 @@ def test_rollout_dense_trajectory_is_continuous_with_its_jacobian(wrap_model):
         step = np.abs(dv).max()
         assert np.all((np.abs(dL) <= np.abs(pred0) + 50 * step**2)[ok])
         assert np.abs(dL - pred_trap)[ok].max() <= 50 * step**2
-    assert n_valid > 0.6 * 3 * 1499 * model.ntendon
+    assert n_valid > 0.6 * 3 * (T_ROLL - 1) * model.ntendon
     assert n_change >= 3  # the trajectories go through wrap transitions while valid
 
 
 def test_rollout_agrees_with_mujoco_where_the_side_is_mujocos(wrap_model):
     m, model = wrap_model
-    Q, _, _ = smooth_trajectory(m, 400, np.random.default_rng(31))
+    Q, _, _ = smooth_trajectory(m, T_ROLL, np.random.default_rng(31))
     st0 = wj.tendon_state(model, jnp.asarray(Q[0]))
     _, out = rollout_jit(model, jnp.asarray(Q), st0)
     L_ref, J_ref = mujoco_tendons(m, Q)
@@ -367,9 +371,11 @@ def test_rollout_agrees_with_mujoco_where_the_side_is_mujocos(wrap_model):
 def test_rollout_vmap_equals_loop(wrap_model):
     m, model = wrap_model
     rng = np.random.default_rng(32)
-    Qs = np.stack([smooth_trajectory(m, 60, rng)[0] for _ in range(3)])
+    Qs = np.stack([smooth_trajectory(m, T_ROLL, rng)[0] for _ in range(3)])
     st0 = jax.vmap(lambda q: wj.tendon_state(model, q))(jnp.asarray(Qs[:, 0]))
-    st_b, out_b = jax.jit(jax.vmap(lambda Q, s: wj.tendon_rollout(model, Q, s)))(Qs, st0)
+    st_b, out_b = jax.jit(
+        jax.vmap(lambda Q, s: wj.tendon_rollout(model, Q, s, max_step_rad=MAX_STEP_RAD))
+    )(Qs, st0)
     for i in range(3):
         s_i = jax.tree_util.tree_map(lambda x, i=i: x[i], st0)
         st_i, out_i = rollout_jit(model, jnp.asarray(Qs[i]), s_i)
@@ -389,15 +395,15 @@ def _with_leaves(model, **changes):
 
 def test_rollout_gradients_wrt_sites_and_radii_match_finite_differences(wrap_model):
     m, model = wrap_model
-    Q, _, _ = smooth_trajectory(m, 40, np.random.default_rng(33))
+    Q, _, _ = smooth_trajectory(m, T_ROLL, np.random.default_rng(33))
     Q = jnp.asarray(Q)
     st0 = wj.tendon_state(model, Q[0])
-    w = jnp.asarray(np.random.default_rng(34).normal(size=(40, model.ntendon)))
+    w = jnp.asarray(np.random.default_rng(34).normal(size=(T_ROLL, model.ntendon)))
 
     @jax.jit
     def loss(site_pos, radius):
         mod = _with_leaves(model, site_pos=site_pos, wrap_radius=radius)
-        _, out = wj.tendon_rollout(mod, Q, st0)
+        _, out = wj.tendon_rollout(mod, Q, st0, max_step_rad=MAX_STEP_RAD)
         return jnp.sum(w * out.length)
 
     g_site, g_rad = jax.grad(loss, argnums=(0, 1))(model.site_pos, model.wrap_radius)

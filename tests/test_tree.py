@@ -150,8 +150,9 @@ def test_integrate_pos_matches_mujoco(tree):
 def test_integrate_pos_zero_tangent_is_identity_with_finite_gradient(tree):
     m, model = tree
     q = jnp.asarray(random_qpos(m, 1, np.random.default_rng(2))[0])
-    np.testing.assert_allclose(integrate_pos(model, q, jnp.zeros(m.nv)), q, atol=1e-15)
-    J = jax.jacfwd(lambda v: integrate_pos(model, q, v))(jnp.zeros(m.nv))
+    step = jax.jit(lambda v: integrate_pos(model, q, v))
+    np.testing.assert_allclose(step(jnp.zeros(m.nv)), q, atol=1e-15)
+    J = jax.jit(jax.jacfwd(step))(jnp.zeros(m.nv))
     assert np.all(np.isfinite(J))
 
 
@@ -167,8 +168,8 @@ def test_model_is_a_pytree_with_static_structure(tree):
     def f(model):
         return site_positions(model, wj.body_poses(model, q))[3, 0]
 
-    g = jax.grad(f)(model)
-    R = wj.body_poses(model, q).xmat[model.site_body[3]]
+    g = jax.jit(jax.grad(f))(model)
+    R = jax.jit(wj.body_poses)(model, q).xmat[model.site_body[3]]
     np.testing.assert_allclose(g.site_pos[3], R[0], atol=1e-14)
 
 

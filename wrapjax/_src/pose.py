@@ -7,8 +7,9 @@ section 4): `d L = J delta` for the world-frame perturbation `R <- expm(hat(delt
 
 Three layers:
 
-* `pose_from_lengths`: one pose (pure, fixed shapes, `jit`/`vmap`-able; a fixed number of
-  iterations, frozen once converged);
+* `pose_from_lengths`: one pose (pure, fixed shapes, `jit`/`vmap`-able; at most
+  `iterations` steps, a `lax.while_loop` that stops once converged, finished members of a
+  batch frozen);
 * `track`: a `lax.scan` along a sequence of length samples that warm-starts every sample from
   the previous estimate and carries the wrap state with the rollout's rules (the same
   `wrap_transition`, the same step certificate), so its `(lam, n)` sequence is that of
@@ -255,7 +256,8 @@ def _evaluate(robot: Robot, R, ref: WrapState, phi_ref, transitions: bool, max_s
 
 
 def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterations, xtol):
-    """Fixed-count Levenberg-Marquardt on SO(3); returns (R, _Eval, iterations, stationary)."""
+    """Levenberg-Marquardt on SO(3), at most `iterations` steps; returns (R, _Eval,
+    iterations, stationary)."""
     dtype = L_meas.dtype
     e0 = _evaluate(robot, R0, ref, phi_ref, transitions, max_step_rad)
     big = jnp.asarray(jnp.finfo(dtype).max / 4, dtype)
@@ -269,7 +271,7 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
     eps = jnp.finfo(dtype).eps
     floor = (8.0 * eps * jnp.maximum(1.0, jnp.max(jnp.abs(L_meas)))) ** 2 * L_meas.shape[0]
 
-    def body(_, c):
+    def body(c):
         R, e, cost, mu, done, it = c
         r = e.length - L_meas
         J = e.jac
@@ -307,7 +309,13 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
         jnp.asarray(False),
         jnp.asarray(0, jnp.int32),
     )
-    R, e, cost, mu, done, it = jax.lax.fori_loop(0, iterations, body, init)
+
+    def cond(c):
+        return (~c[4]) & (c[5] < iterations)
+
+    # A while loop: stops once converged (under vmap, once every member has; the finished
+    # ones are frozen by the `done` flag). No gradient runs through it (see `_implicit_R`).
+    R, e, cost, mu, done, it = jax.lax.while_loop(cond, body, init)
     # The last iterate may itself be stationary (the test runs at the start of a step).
     H = e.jac.T @ e.jac
     r = e.length - L_meas
@@ -509,8 +517,9 @@ def pose_from_lengths(
 
     A damped Gauss-Newton (Levenberg-Marquardt) iteration on SO(3) with the closed-form
     Jacobian `-(B_i x u_i)` (world-frame angular velocity), each step
-    `R <- expm(hat(delta)) R` limited to 0.5 rad; a fixed number of `iterations`, frozen once
-    converged (fixed shapes: works under `jit` and `vmap`).
+    `R <- expm(hat(delta)) R` limited to 0.5 rad; at most `iterations` steps, stopping once
+    converged (fixed shapes: works under `jit` and `vmap`; in a batch the finished members
+    are frozen until all are done).
 
     Which wrap state the lengths are modelled with:
 

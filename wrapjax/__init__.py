@@ -71,6 +71,12 @@ from wrapjax._src.rotations import rot_y as rot_y
 from wrapjax._src.rotations import rot_z as rot_z
 from wrapjax._src.state import WrapState as WrapState
 from wrapjax._src.state import initial_state as initial_state
+from wrapjax._src.statics.interference import CableInterference as CableInterference
+from wrapjax._src.statics.interference import cable_interference as cable_interference
+from wrapjax._src.statics.interference import cables_clear_mask as cables_clear_mask
+from wrapjax._src.statics.interference import (
+    interference_from_kinematics as interference_from_kinematics,
+)
 from wrapjax._src.statics.structure import LinkWeight as LinkWeight
 from wrapjax._src.statics.structure import external_torque as external_torque
 from wrapjax._src.statics.structure import structure_matrix as structure_matrix

@@ -21,7 +21,7 @@ import os
 import re
 import sys
 
-_SUBCOMMANDS = ("paper", "rollout", "workspace", "design", "pose")
+_SUBCOMMANDS = ("paper", "rollout", "workspace", "design", "pose", "tendons")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -391,7 +391,9 @@ def load_qpos_csv(path: str | Path, model) -> JointTrajectory:
 
 
 def _one_dof_names(model) -> list[str]:
-    return [n for n, t in zip(model.jnt_names, model.jnt_type, strict=True) if t in ("hinge", "slide")]
+    return [
+        n for n, t in zip(model.jnt_names, model.jnt_type, strict=True) if t in ("hinge", "slide")
+    ]
 
 
 def _joint_of_qpos(model, i: int) -> int:
@@ -515,7 +517,7 @@ def analyse(model, traj: JointTrajectory, max_step_rad: float = 0.5 * math.pi) -
 
 
 def state_label(side: int, turns: int) -> str:
-    """"0" (straight), "+1" or "-1" (wrapped side), with "+k turns" when turns != 0."""
+    """The text of a wrap state: 0 (straight), +1 or -1 (side), with the turns when not 0."""
     s = "0" if side == 0 else ("+1" if side > 0 else "-1")
     return s if turns == 0 else f"{s} (+{turns} turns)" if turns > 0 else f"{s} ({turns} turns)"
 

@@ -659,6 +659,9 @@ def test_float32():
 
 
 def test_errors_name_the_problem():
+    assert wj.cable_interference is cable_interference  # public names
+    assert wj.interference_from_kinematics is interference_from_kinematics
+    assert wj.CableInterference is CableInterference and wj.cables_clear_mask is cables_clear_mask
     robot, state = wj.paper_robot(), wj.paper_initial_state()
     with pytest.raises(ValueError, match="cable_diameter: not given"):
         cable_interference(robot, EYE, state)

@@ -21,6 +21,10 @@ import wrapjax as wj
 from wrapjax._src import pose
 
 TWO_PI = 2 * math.pi
+# Jitted once per shape (eager rollouts run op by op and cost seconds each).
+_rollout = jax.jit(wj.rollout, static_argnames=("substeps",))
+_pose = jax.jit(pose.pose_from_lengths, static_argnames=("transitions",))
+_kin = jax.jit(wj.pose_kinematics)
 
 
 def _rotvec_np(R):
@@ -96,7 +100,7 @@ def round_trip():
     robots = _stack([c[0] for c in cases])
     R = jnp.asarray(np.stack([c[1] for c in cases]))
     s0 = _stack([c[2] for c in cases])
-    _, ro = jax.vmap(wj.rollout)(robots, R, s0)
+    _, ro = jax.jit(jax.vmap(wj.rollout))(robots, R, s0)
     _, tr = jax.jit(jax.vmap(pose.track))(robots, ro.length, s0, R[:, 0])
     return R, ro, tr
 
@@ -130,7 +134,7 @@ def noisy():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state()
     _, R = wj.paper_trajectory("z", step_deg=2.7)
-    _, ro = wj.rollout(robot, R, s0)
+    _, ro = _rollout(robot, R, s0)
     sigma = 1e-3  # cm
     rng = np.random.default_rng(0)
     reps = 10
@@ -181,7 +185,7 @@ def test_noise_matches_reported_covariance(noisy):
     Rt = est.R[t]
 
     def lengths(d):
-        return np.asarray(wj.pose_kinematics(robot, _expm_np(d) @ Rt, est.lam[t], est.w[t]).length)
+        return np.asarray(_kin(robot, _expm_np(d) @ Rt, est.lam[t], est.w[t]).length)
 
     h = 1e-6
     J = np.stack([(lengths(h * ek) - lengths(-h * ek)) / (2 * h) for ek in np.eye(3)], axis=1)
@@ -212,8 +216,8 @@ def test_spin_about_the_link_axis_is_barely_observable_while_cables_are_straight
     cond = {}
     for name, lam in (("straight", [0, 0, 0, 0]), ("wrapped", [1, -1, 1, -1])):
         st = wj.initial_state(robot, np.eye(3), lam)
-        kin = wj.pose_kinematics(robot, np.eye(3), st.lam, st.w)
-        est = pose.pose_from_lengths(robot, kin.length, st, np.eye(3), transitions=False)
+        kin = _kin(robot, np.eye(3), st.lam, st.w)
+        est = _pose(robot, kin.length, st, np.eye(3), transitions=False)
         assert bool(est.converged)
         assert np.isfinite(est.covariance).all() and np.isfinite(est.R).all()
         cond[name] = float(est.condition)
@@ -233,7 +237,7 @@ def test_identify_state_table4_lists_the_mirror_states_and_a_link_turn_separates
     one way and shortening the others, and so separates them."""
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state()
-    L0 = wj.pose_kinematics(robot, np.eye(3), s0.lam, s0.w).length
+    L0 = _kin(robot, np.eye(3), s0.lam, s0.w).length
     res = pose.identify_state(robot, L0)
     assert res.indistinguishable == 4, res.statement
     fit = res.candidates[:4]
@@ -247,7 +251,7 @@ def test_identify_state_table4_lists_the_mirror_states_and_a_link_turn_separates
     motion = pose.separating_motion(robot, res)
     assert "link axis" in motion.name
     assert motion.separation > 0.01  # cm
-    _, after = wj.rollout(robot, np.stack([np.eye(3), motion.R_delta]), s0)
+    _, after = _rollout(robot, np.stack([np.eye(3), motion.R_delta]), s0, substeps=20)
     k, rms = pose.resolve_state(robot, fit, motion, after.length[1])
     np.testing.assert_array_equal(fit[k].lam, [-1, 0, 1, 0])
     assert rms[k] < 1e-9 and np.sort(rms)[1] > 0.01
@@ -257,7 +261,7 @@ def test_identify_state_generic_pose_is_unique():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state()
     R = np.stack([np.eye(3), _rz(0.35) @ _ry(0.2)])
-    _, out = wj.rollout(robot, R, s0, substeps=20)
+    _, out = _rollout(robot, R, s0, substeps=20)
     res = pose.identify_state(robot, out.length[1])
     assert res.indistinguishable == 1, res.statement
     best = res.candidates[0]
@@ -272,7 +276,7 @@ def test_gradients_match_central_differences():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state()
     R0 = _rz(0.3) @ _ry(0.15)
-    _, out = wj.rollout(robot, np.stack([np.eye(3), R0]), s0, substeps=20)
+    _, out = _rollout(robot, np.stack([np.eye(3), R0]), s0, substeps=20)
     st = wj.WrapState(out.lam[1], out.n[1], out.wrap_angle[1], out.valid[1])
     L = np.asarray(out.length[1]) + np.array([0.02, -0.01, 0.015, -0.02])
     c = np.array([0.3, -0.7, 0.5])
@@ -319,7 +323,7 @@ def _bad(fn, key, text):
 def test_bad_input_refused_with_named_errors():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state()
-    L = np.asarray(wj.pose_kinematics(robot, np.eye(3), s0.lam, s0.w).length)
+    L = np.asarray(_kin(robot, np.eye(3), s0.lam, s0.w).length)
     I3 = np.eye(3)
     pfl = pose.pose_from_lengths
     _bad(lambda: pfl(robot, L[:3], s0, I3), "lengths", "expected shape (m,) with m = 4")

@@ -37,6 +37,7 @@ link robot's except within ``sqrt(2 delta)`` of a transition.
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import jax
@@ -46,7 +47,7 @@ import numpy as np
 from wrapjax._src.robot import Robot
 from wrapjax._src.state import WrapState
 from wrapjax._src.tendon.rollout import TendonState
-from wrapjax._src.tree.model import Model, PathElement
+from wrapjax._src.tree.model import _LEAVES, Model, PathElement
 
 __all__ = [
     "ATTACH_ROUNDING_FACTOR",
@@ -106,15 +107,6 @@ def robot_model(robot: Robot) -> Model:
     """
     _check_robot(robot)
     m = robot.m
-    a = robot.a
-    dt = robot.P.dtype
-    r_site = a * (1.0 + attach_radius_rel(robot))
-    A = jnp.stack([r_site * jnp.cos(robot.rA), r_site * jnp.sin(robot.rA), robot.h], axis=-1)
-    site_pos = jnp.concatenate([robot.P, A], axis=0).astype(dt)
-    # The cylinder's centre on the axis (any point of the axis gives the same wrap): the middle
-    # of the attachments' span from the joint, so that a viewer shows the link where it is.
-    zc = 0.5 * (jnp.minimum(jnp.min(robot.h), 0.0) + jnp.maximum(jnp.max(robot.h), 0.0))
-    wrap_pos = jnp.stack([jnp.zeros((), dt), jnp.zeros((), dt), zc.astype(dt)])[None, :]
     tendons = tuple(
         (PathElement("site", i), PathElement("wrap", 0), PathElement("site", m + i))
         for i in range(m)
@@ -134,42 +126,64 @@ def robot_model(robot: Robot) -> Model:
         wrap_names=("link",),
         tendon_names=tuple(f"cable{i + 1}" for i in range(m)),
     )
-    arrays = dict(
-        body_pos=jnp.zeros((2, 3), dt),
-        body_quat=jnp.tile(jnp.asarray([1.0, 0.0, 0.0, 0.0], dt), (2, 1)),
-        jnt_axis=jnp.asarray([[0.0, 0.0, 1.0]], dt),
-        jnt_pos=jnp.zeros((1, 3), dt),
-        jnt_range=jnp.zeros((1, 2), dt),
-        qpos0=jnp.asarray([1.0, 0.0, 0.0, 0.0], dt),
-        site_pos=site_pos,
-        site_quat=jnp.tile(jnp.asarray([1.0, 0.0, 0.0, 0.0], dt), (2 * m, 1)),
-        wrap_pos=wrap_pos,
-        wrap_quat=jnp.asarray([[1.0, 0.0, 0.0, 0.0]], dt),
-        wrap_radius=jnp.reshape(a, (1,)).astype(dt),
-        pulley_divisor=jnp.zeros((0,), dt),
-    )
-    if not _is_traced(robot):
-        model = Model(
-            **static, jnt_limited=(False,), **{k: np.asarray(v) for k, v in arrays.items()}
+    traced = _is_traced(robot)
+    with contextlib.nullcontext() if traced else jax.ensure_compile_time_eval():
+        a = robot.a
+        dt = robot.P.dtype
+        r_site = a * (1.0 + attach_radius_rel(robot))
+        A = jnp.stack([r_site * jnp.cos(robot.rA), r_site * jnp.sin(robot.rA), robot.h], axis=-1)
+        site_pos = jnp.concatenate([robot.P, A], axis=0).astype(dt)
+        # The cylinder's centre on the axis (any point of it gives the same wrap): the middle of
+        # the attachments' span from the joint, so that a viewer shows the link where it is.
+        zc = 0.5 * (jnp.minimum(jnp.min(robot.h), 0.0) + jnp.maximum(jnp.max(robot.h), 0.0))
+        wrap_pos = jnp.stack([jnp.zeros((), dt), jnp.zeros((), dt), zc.astype(dt)])[None, :]
+        arrays = dict(
+            body_pos=jnp.zeros((2, 3), dt),
+            body_quat=jnp.tile(jnp.asarray([1.0, 0.0, 0.0, 0.0], dt), (2, 1)),
+            jnt_axis=jnp.asarray([[0.0, 0.0, 1.0]], dt),
+            jnt_pos=jnp.zeros((1, 3), dt),
+            jnt_range=jnp.zeros((1, 2), dt),
+            qpos0=jnp.asarray([1.0, 0.0, 0.0, 0.0], dt),
+            site_pos=site_pos,
+            site_quat=jnp.tile(jnp.asarray([1.0, 0.0, 0.0, 0.0], dt), (2 * m, 1)),
+            wrap_pos=wrap_pos,
+            wrap_quat=jnp.asarray([[1.0, 0.0, 0.0, 0.0]], dt),
+            wrap_radius=jnp.reshape(a, (1,)).astype(dt),
+            pulley_divisor=jnp.zeros((0,), dt),
         )
-        # Keep the robot's dtype (the constructor stores JAX's default float).
-        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), model)
-    # Traced: the structure of a concrete template, the robot's (traced) arrays as leaves.
-    template = robot_model(_concrete_template(robot))
-    leaves, treedef = jax.tree_util.tree_flatten(template)
-    names = (
-        "body_pos body_quat jnt_axis jnt_pos jnt_range qpos0 site_pos site_quat wrap_pos "
-        "wrap_quat wrap_radius pulley_divisor"
-    ).split()
-    del leaves
-    return jax.tree_util.tree_unflatten(treedef, [arrays[k] for k in names])
+    if not traced:
+        with jax.ensure_compile_time_eval():
+            model = Model(
+                **static, jnt_limited=(False,), **{k: np.asarray(v) for k, v in arrays.items()}
+            )
+            # Keep the robot's dtype (the constructor stores JAX's default float).
+            return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), model)
+    # Traced (under jit/grad): the structure of a concrete model of the same layout, the
+    # robot's traced arrays as its leaves (the constructor's validation needs concrete values).
+    with jax.ensure_compile_time_eval():
+        template = _template(static, {k: v.shape for k, v in arrays.items()})
+    treedef = jax.tree_util.tree_structure(template)
+    return jax.tree_util.tree_unflatten(treedef, [arrays[k] for k in _LEAVES])
 
 
-def _concrete_template(robot: Robot) -> Robot:
-    m = robot.m
+def _template(static: dict, shapes: dict) -> Model:
+    """A valid concrete `Model` with the given structure (NumPy arrays, values irrelevant)."""
+    m = len(static["tendons"])
     P = np.zeros((m, 3))
     P[:, 0] = 10.0
-    return Robot(a=1.0, P=P, rA=np.zeros(m), h=np.zeros(m), dtype=robot.P.dtype)
+    A = np.zeros((m, 3))
+    A[:, 0] = 1.0
+    arrays = {k: np.zeros(v) for k, v in shapes.items()}
+    arrays.update(
+        body_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
+        jnt_axis=np.array([[0.0, 0.0, 1.0]]),
+        qpos0=np.array([1.0, 0.0, 0.0, 0.0]),
+        site_pos=np.concatenate([P, A]),
+        site_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2 * m, 1)),
+        wrap_quat=np.array([[1.0, 0.0, 0.0, 0.0]]),
+        wrap_radius=np.ones(1),
+    )
+    return Model(**static, jnt_limited=(False,), **arrays)
 
 
 def robot_qpos(R: Any) -> jax.Array:

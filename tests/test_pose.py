@@ -377,6 +377,15 @@ def test_cli_pose_reads_a_rollout_file(tmp_path, capsys):
         np.testing.assert_array_equal(cab["lam"], ref[:, head.index(f"lam_{i + 1}")])
         np.testing.assert_array_equal(cab["n"], ref[:, head.index(f"n_{i + 1}")])
     assert (out_dir / "lengths_pose.png").stat().st_size > 0
+    # --identify: the first sample cannot tell the four Table 4 mirror states apart (see
+    # above); the motion over the next samples does, and the true one is kept.
+    assert main(["pose", str(rob), str(csv), "--json", "--identify", "--no-plots"]) == 0
+    cap = capsys.readouterr()
+    doc2 = json.loads(cap.out)
+    assert "4 candidates" in cap.err and "kept lam = [-1, 0, 1, 0]" in cap.err
+    assert all(doc2["converged"])
+    for a, b in zip(doc["cables"], doc2["cables"], strict=True):
+        assert a["lam"] == b["lam"] and a["n"] == b["n"]
     # A file with the wrong number of cables is refused naming the file.
     bad = tmp_path / "bad.csv"
     bad.write_text("1,2,3\n4,5,6\n")

@@ -154,14 +154,33 @@ def run(args) -> int:
         res = pose.identify_state(robot, L[0], length_std=args.length_std)
         if not res.candidates:
             raise ValueError(f"{args.lengths}: first sample: {res.statement}")
-        best = res.candidates[0]
+        fits = [c for c in res.candidates if c.fits] or list(res.candidates[:1])
+
+        def start(c):
+            R_c = jax.numpy.asarray(c.R, robot.P.dtype)
+            st = pose._branch_state(robot, R_c, c.lam.astype(np.int32), c.n.astype(np.int32))
+            return R_c, wj.WrapState(*(np.asarray(v) for v in st))
+
+        # Candidates the first sample cannot tell apart: the motion over the next samples
+        # does (each is tracked over the first few; the one that keeps fitting is kept).
+        k = min(len(L), 20)
+        head = jax.numpy.asarray(L[:k], robot.P.dtype)
+        track_head = jax.jit(pose.track)
+        worst = []
+        for c in fits:
+            R_c, st_c = start(c)
+            worst.append(float(np.max(track_head(robot, head, st_c, R_c)[1].residual)))
+        best = fits[int(np.argmin(worst))]
         if not args.quiet:
             print(f"wrapjax pose: first sample: {res.statement}", file=sys.stderr)
-        R0 = best.R
-        st = pose._branch_state(
-            robot, jax.numpy.asarray(R0, robot.P.dtype), best.lam.astype(np.int32), best.n
-        )
-        state0 = wj.WrapState(*(np.asarray(v) for v in st))
+            if len(fits) > 1:
+                print(
+                    f"wrapjax pose: kept lam = {best.lam.tolist()}, n = {best.n.tolist()}: the "
+                    f"largest RMS error over samples 0..{k - 1} is {min(worst):.3g} for it and "
+                    f"at least {sorted(worst)[1]:.3g} for the other candidates",
+                    file=sys.stderr,
+                )
+        R0, state0 = start(best)
     else:
         state0 = wj.load(args.robot, R0, dtype=dtype).state
     _, out = jax.jit(pose.track)(

@@ -102,6 +102,7 @@ from wrapjax._src.workspace.sweep import workspace as workspace
 __version__ = "0.1.0"
 
 __all__ = [
+    "CableInterference",
     "LinkWeight",
     "LoadedRobot",
     "Model",
@@ -114,11 +115,14 @@ __all__ = [
     "WorkspaceResult",
     "WrapState",
     "body_poses",
+    "cable_interference",
+    "cables_clear_mask",
     "design",
     "euler_grid",
     "euler_zyx_deg",
     "external_torque",
     "initial_state",
+    "interference_from_kinematics",
     "interpolate_rotations",
     "jacobian_autodiff",
     "jacobian_closed_form",

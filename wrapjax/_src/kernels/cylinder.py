@@ -211,7 +211,17 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     )
 
 
-def transition(prev: WrapSegmentState, p0, p1, radius, max_step_rad, sidesite=None):
+def transition(
+    prev: WrapSegmentState,
+    p0,
+    p1,
+    radius,
+    max_step_rad,
+    sidesite=None,
+    *,
+    prev_p0=None,
+    prev_p1=None,
+):
     """Continuity update of the cylinder wrap state from the previous sample.
 
     Rules (the link kernel's `wrap_transition`, on the cross-section circle):
@@ -221,8 +231,12 @@ def transition(prev: WrapSegmentState, p0, p1, radius, max_step_rad, sidesite=No
       past 2 pi, ``turns`` counting revolutions); where that angle is negative the tangent
       points have met and passed: the segment is straight again;
     * straight (or just released): it starts to wrap when the straight segment cuts the circle,
-      ``|Delta| > gamma0 + gamma1``, on the side ``sign(Delta)`` it touches, from
-      ``alpha = |Delta| - gamma0 - gamma1``.
+      ``|Delta_c| > gamma0 + gamma1``, on the side ``sign(Delta_c)`` it touches, from
+      ``alpha = |Delta_c| - gamma0 - gamma1``. ``Delta_c`` is ``Delta`` lifted to the value
+      nearest the previous sample's (``prev_p0``, ``prev_p1``): a step that carries ``Delta``
+      past pi enters on the side it really crossed, not on the far side that ``Delta`` in
+      (-pi, pi] would suggest (docs/model.md section 7, the link kernel's rule). A cable just
+      released continues from its wrapped branch, ``Delta_c = s (alpha + gamma0 + gamma1)``.
 
     The sidesite is not needed: it only picks MuJoCo's side in `memoryless_state` (the initial
     state); the argument is accepted for a signature shared with the sphere kernel and ignored.
@@ -233,6 +247,8 @@ def transition(prev: WrapSegmentState, p0, p1, radius, max_step_rad, sidesite=No
         radius: (...,) or scalar radius.
         max_step_rad: largest change of the wrap angle between samples accepted as unambiguous.
         sidesite: ignored (see above).
+        prev_p0, prev_p1: the points at the previous sample (None: the state is at this
+            sample, so ``Delta`` needs no lift).
 
     Returns:
         `SegmentTransition` ``(state, ambiguous)``: ambiguous where the wrap angle moved by more
@@ -258,9 +274,21 @@ def transition(prev: WrapSegmentState, p0, p1, radius, max_step_rad, sidesite=No
     stays = wrapped_prev & (a_cont >= 0)
     jump_ambiguous = wrapped_prev & (jnp.abs(a_cont - angle_prev) > max_step_rad)
 
-    a_free = jnp.abs(g.delta) - big_g
+    if prev_p0 is None or prev_p1 is None:
+        delta_free = g.delta
+    else:
+        q0 = jax.lax.stop_gradient(jnp.asarray(prev_p0, dtype))
+        q1 = jax.lax.stop_gradient(jnp.asarray(prev_p1, dtype))
+        qx0, qy0, _ = _split(q0)
+        qx1, qy1, _ = _split(q1)
+        delta_prev = circle_geometry(qx0, qy0, qx1, qy1, r).delta
+        step = jnp.remainder(g.delta - delta_prev + np.pi, TWO_PI) - np.pi
+        delta_free = delta_prev + step
+    # A segment released in this step continues from its wrapped branch.
+    delta_c = jnp.where(wrapped_prev, s_prev * (a_cont + big_g), delta_free)
+    a_free = jnp.abs(delta_c) - big_g
     enters = a_free > 0
-    s_free = jnp.where(enters, jnp.where(g.delta >= 0, 1, -1), 0)
+    s_free = jnp.where(enters, jnp.where(delta_c >= 0, 1, -1), 0)
     entry_ambiguous = (~stays) & enters & (a_free > max_step_rad)
 
     side = jnp.where(stays, prev.side, s_free).astype(jnp.int32)

@@ -15,6 +15,7 @@ So reverse-mode gradients never run through the scan.
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import NamedTuple
 
@@ -141,8 +142,17 @@ def tendon_rollout(
     model_ng = jax.lax.stop_gradient(model)
     geom = jax.vmap(lambda q: wrap_geometry(model_ng, q))(jax.lax.stop_gradient(Q))
 
-    def body(s: WrapSegmentState, g):
-        def tr(mod, g_sub, has_side, s_sub):
+    # The previous sample's geometry (sample 0: the state is given at Q[0], a zero step), for
+    # kernels whose continuity rule lifts an angle from the previous sample.
+    geom_prev = jax.tree_util.tree_map(lambda x: jnp.concatenate([x[:1], x[:-1]]), geom)
+
+    def body(s: WrapSegmentState, xs):
+        g, g_prev = xs
+
+        def tr(mod, g_sub, has_side, s_sub, g_prev_sub):
+            kw = {}
+            if "prev_p0" in inspect.signature(mod.transition).parameters:
+                kw = {"prev_p0": g_prev_sub.p0, "prev_p1": g_prev_sub.p1}
             return mod.transition(
                 WrapSegmentState(*s_sub),
                 g_sub.p0,
@@ -150,17 +160,18 @@ def tendon_rollout(
                 g_sub.radius,
                 max_step_rad,
                 g_sub.sidesite if has_side else None,
+                **kw,
             )
 
         if model.nwrap == 0:
             return s, s
-        t = _dispatch(model, tr, g, None, tuple(s))
+        t = _dispatch(model, tr, g, None, tuple(s), g_prev)
         new = WrapSegmentState(*t.state)
         new = new._replace(ok=new.ok & s.ok & ~t.ambiguous)
         return new, new
 
     s0 = jax.lax.stop_gradient(WrapSegmentState(*state0))
-    state_T, states = jax.lax.scan(body, s0, geom)
+    state_T, states = jax.lax.scan(body, s0, (geom, geom_prev))
 
     def outputs(q, st):
         st = WrapSegmentState(*st)

@@ -46,7 +46,9 @@ from wrapjax._src.numerics import (
     POSE_MAX_STEP_RAD,
     POSE_STEP_TOL_FACTOR,
 )
+from wrapjax._src.robot import _FIELDS as _ROBOT_FIELDS
 from wrapjax._src.robot import Robot
+from wrapjax._src.robot import _unflatten as _unflatten_robot
 from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, _kinematics_all, step_bound
 from wrapjax._src.rotations import validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries
@@ -854,8 +856,11 @@ def identify_state(
     B, K = len(lams), len(starts)
     L = jnp.asarray(lengths, dtype)
     xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
+    # Without its name and units (static metadata): one compilation serves every robot of
+    # the same size and dtype.
+    plain = _unflatten_robot((None, None), tuple(getattr(robot, f) for f in _ROBOT_FIELDS))
     est, stationary = _identify_batch(
-        jax.lax.stop_gradient(robot),
+        jax.lax.stop_gradient(plain),
         L,
         jnp.asarray(lams),
         jnp.asarray(ns),

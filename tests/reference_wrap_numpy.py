@@ -162,3 +162,65 @@ def mujoco_segments(kind, p0, p1, radius, sidesite=None):
         adr = d.ten_wrapadr[i]
         pts[i] = xpos[adr + 1 : adr + 3]
     return d.ten_length.copy(), wraps, pts
+
+
+def sphere_transition_reference(
+    prev_side, prev_angle, p0, p1, r, max_step, prev_p0=None, prev_p1=None
+):
+    """The sphere continuity rule for one case, from the geometry (taut frictionless cable).
+
+    The path turns positively about the oriented normal N = side * (p0 x p1) / |p0 x p1|; its
+    great-circle arc is delta - g0 - g1 the shorter way (side +1) and 2 pi - delta - g0 - g1 the
+    longer way (side -1), delta = the angle between p0 and p1 in [0, pi], g = acos(r / |p|).
+    The side is kept relative to p0 x p1, or (previous points given) chosen so that N is nearest
+    the previous N; a shorter-way wrap is released when its arc is negative, a longer-way wrap
+    slips to the shortest path when its arc exceeds pi; a straight segment wraps the shorter way
+    where its arc is positive (it cuts the sphere). Not for points collinear with the centre.
+
+    Returns:
+        (side, angle, ambiguous, reasons): reasons is a set of strings among "jump", "entry",
+        "slip", "plane", "inside".
+    """
+    p0 = np.asarray(p0, float)
+    p1 = np.asarray(p1, float)
+    rho0, rho1 = np.linalg.norm(p0), np.linalg.norm(p1)
+    if rho0 < r or rho1 < r:
+        return prev_side, prev_angle, True, {"inside"}
+    delta = np.arccos(np.clip(p0 @ p1 / (rho0 * rho1), -1.0, 1.0))
+    big_g = np.arccos(r / rho0) + np.arccos(r / rho1)
+    arc = {1: delta - big_g, -1: 2.0 * np.pi - delta - big_g}
+    c = np.cross(p0, p1)
+    n = c / np.linalg.norm(c)
+    side_c = prev_side
+    reasons = set()
+    if prev_p0 is not None:
+        q0 = np.asarray(prev_p0, float)
+        q1 = np.asarray(prev_p1, float)
+        cq = np.cross(q0, q1)
+        nq = cq / np.linalg.norm(cq)
+        if n @ nq < 0:  # the orientation nearest the previous oriented normal
+            side_c = -prev_side
+        sin_new = np.linalg.norm(c) / (rho0 * rho1)
+        sin_prev = np.linalg.norm(cq) / (np.linalg.norm(q0) * np.linalg.norm(q1))
+        sigma = np.linalg.norm(p0 - q0) / min(rho0, np.linalg.norm(q0)) + np.linalg.norm(
+            p1 - q1
+        ) / min(rho1, np.linalg.norm(q1))
+        turn = np.arccos(np.clip(n @ nq, -1.0, 1.0))
+        if min(sin_new, sin_prev) <= 2.0 * sigma and turn > np.pi / 4:
+            reasons.add("plane")
+    if prev_side != 0 and side_c == -1 and arc[-1] > np.pi:
+        reasons.add("slip")
+        side, angle = (1, arc[1]) if arc[1] > 0 else (0, 0.0)
+    elif prev_side != 0 and arc[side_c] >= 0:
+        side, angle = side_c, arc[side_c]
+        if abs(angle - prev_angle) > max_step:
+            reasons.add("jump")
+    else:
+        if prev_side != 0 and abs(arc[side_c] - prev_angle) > max_step:
+            reasons.add("jump")
+        side, angle = (1, arc[1]) if arc[1] > 0 else (0, 0.0)
+        if prev_side == 0 and side == 1 and angle > max_step:
+            reasons.add("entry")
+    if "plane" in reasons and prev_side == 0 and side == 0:
+        reasons.discard("plane")
+    return side, angle, bool(reasons), reasons

@@ -13,22 +13,48 @@ positively about ``n`` (from p0 towards p1: the shorter way, arc ``alpha = Delta
 gamma1``), ``s = -1`` negatively (the longer way, ``alpha = 2 pi - Delta - gamma0 - gamma1``);
 ``length = t0 + r alpha + t1``; ``turns`` is always 0.
 
-Continuity (`transition`) and the arc beyond pi. A sphere has no topology to hold a cable: any
-closed loop on it can be slid off, so there is no winding to remember, and a great-circle arc
-longer than pi between the tangent points is not a shortest path (it passes the conjugate point;
-a frictionless cable slips off it sideways). So:
+Continuity (`transition`): the taut frictionless cable on a ball. The path is tangent -
+great-circle arc - tangent in the plane through the centre, p0 and p1; its discrete state is the
+side (which way round in that plane, about ``n``) and the wrap angle. With the oriented normal
+``N = s n`` the path always turns positively about ``N``; the continuity rule carries ``N``:
 
-* without a sidesite the segment takes the shortest path: wrapped (``s = +1``) exactly when the
-  straight segment cuts the sphere. When the two points pass through the line through the
-  centre (``Delta`` through pi) the plane of the path is undetermined and flips: the length is
-  continuous, the tangent points swing round; `transition` flags such steps ``ambiguous``
-  (``pi - Delta < max_step_rad``);
-* with a sidesite the side is MuJoCo's (the sidesite stands for the anatomy that holds the path
-  on one side), also when that is the longer way; a change of side while wrapped, or a jump of
-  the wrap angle by more than ``max_step_rad``, is flagged ``ambiguous``.
+* orientation: the side is kept relative to ``n`` (``n`` is a continuous function of p0, p1 away
+  from the line through the centre, so the straight-line interpolation of a step, which
+  generically misses that line, keeps it); given the previous sample's points (``prev_p0``,
+  ``prev_p1``) the orientation at the new sample is the one nearest the previous oriented normal,
+  ``s = s_prev sign(n . n_prev)``. The sidesite only chooses the initial state
+  (`memoryless_state`), as on the cylinder; `transition` ignores it;
+* side +1 (the shorter way, ``alpha = Delta - gamma0 - gamma1 < pi``): released to straight when
+  the wrap angle reaches 0 (the straight segment no longer touches the sphere);
+* straight: a wrap is entered when the straight segment starts cutting the sphere,
+  ``Delta > gamma0 + gamma1``, on the side it touches (``s = +1``, from ``alpha = Delta -
+  gamma0 - gamma1``);
+* side -1 (the longer way, ``alpha = 2 pi - Delta - gamma0 - gamma1``, e.g. an initial state
+  that MuJoCo's sidesite put there): held while ``alpha <= pi``. It never reaches 0 (``alpha >=
+  pi - gamma0 - gamma1 > 0``). **Beyond pi** the great-circle arc passes the point conjugate to
+  its start and is no longer locally shortest: a frictionless cable slips sideways off it. So
+  when the carried angle would exceed pi, `transition` lets the cable slip: the new state is the
+  shortest path (side +1 where the straight segment cuts the sphere, else straight) and the step
+  is flagged ``ambiguous`` (the length drops by a finite amount, which no sampling resolves;
+  ``ok`` becomes False). A memoryless initial state already beyond pi slips at its first step.
+
+Flags (`transition`'s ``ambiguous``), all measured on the step itself: the wrap angle moved by
+more than ``max_step_rad`` (a coarse entry, release or jump), a slip beyond pi, a point inside
+the sphere (the previous state is kept), and, given the previous points, an ill-defined plane:
+the segment is wrapped (before or after) AND p0, the centre and p1 are nearly collinear at
+either end relative to the step, ``min(sin Delta_prev, sin Delta) <= k sigma`` (``k =
+numerics.SPHERE_PLANE_STEP_FACTOR``) with ``sin Delta = |p0 x p1| / (|p0| |p1|)`` and ``sigma =
+|dp0| / |p0| + |dp1| / |p1|`` the step's relative size (the plane can turn by O(1) within the
+step only there), AND the normal's change is not resolved: the angle between the successive
+normals ``n_prev``, ``n`` exceeds ``numerics.SPHERE_PLANE_TURN_MAX_RAD`` = pi / 4 (the plane
+turned towards pi / 2, where the nearest orientation is a coin toss, or beyond, where the
+oriented normal may have swung either way). A distant-point wrap with ``Delta`` near pi is not
+flagged for being near pi: only a step that can turn its plane is.
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
@@ -42,13 +68,24 @@ from wrapjax._src.kernels.cylinder import (
     circle_geometry,
 )
 from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
-from wrapjax._src.numerics import TWO_PI, safe_norm_components
+from wrapjax._src.numerics import (
+    SPHERE_PLANE_STEP_FACTOR,
+    SPHERE_PLANE_TURN_MAX_RAD,
+    TWO_PI,
+    safe_norm_components,
+)
 
 __all__ = ["memoryless_state", "transition", "path"]
 
 
 def _plane(p0, p1):
     """The great-circle frame: (|p0|, a0, a1, x1, y1) with a0, a1 as component triples."""
+    return _plane_full(p0, p1)[:5]
+
+
+def _plane_full(p0, p1):
+    """`_plane`'s frame, then the unit normal n (component triple; MuJoCo's fallback where the
+    points and the centre are collinear) and |p0 x p1|."""
     x0, y0, z0 = _split(p0)
     x1, y1, z1 = _split(p1)
     n0 = safe_norm_components(x0, y0, z0)
@@ -85,7 +122,7 @@ def _plane(p0, p1):
     # In-plane coordinates of p1: (p0.p1, |p0 x p1|) / |p0| on the regular branch.
     u1 = (x0 * x1 + y0 * y1 + z0 * z1) / n0_s
     v1 = jnp.where(regular, cn / n0_s, x1 * a1[0] + y1 * a1[1] + z1 * a1[2])
-    return n0, a0, a1, u1, v1
+    return n0, a0, a1, u1, v1, (nx, ny, nz), cn
 
 
 def _project(s, a0, a1):
@@ -138,43 +175,99 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     )
 
 
-def transition(prev: WrapSegmentState, p0, p1, radius, max_step_rad, sidesite=None):
-    """Update of the sphere wrap state from the previous sample (see the module docstring).
-
-    The new state is the memoryless one (shortest path, or MuJoCo's side with a sidesite);
-    what the previous sample adds is the check of the step.
+def transition(
+    prev: WrapSegmentState,
+    p0,
+    p1,
+    radius,
+    max_step_rad,
+    sidesite=None,
+    *,
+    prev_p0=None,
+    prev_p1=None,
+) -> SegmentTransition:
+    """Continuity update of the sphere wrap state from the previous sample (module docstring).
 
     Args:
-        prev: the previous `WrapSegmentState`.
+        prev: the previous `WrapSegmentState` (``side`` about the previous sample's ``n``).
         p0, p1: (..., 3) points in the sphere frame.
         radius: (...,) or scalar radius.
-        max_step_rad: largest change of the wrap angle between samples accepted as unambiguous.
-        sidesite: optional (..., 3) sidesite in the sphere frame (as in `memoryless_state`).
+        max_step_rad: largest change of the wrap angle between samples accepted as unambiguous,
+            rad.
+        sidesite: ignored: it only picks MuJoCo's initial side in `memoryless_state`; accepted
+            for the signature shared with the cylinder kernel.
+        prev_p0, prev_p1: optional (..., 3) points at the previous sample (sphere frame). Given,
+            the orientation is the nearest to the previous oriented normal and the plane check
+            runs; None (or equal to p0, p1: a zero step), the side is kept relative to ``n``.
 
     Returns:
-        `SegmentTransition` ``(state, ambiguous)``: ambiguous where the wrap angle moved by more
-        than ``max_step_rad`` (a coarse entry or release included), the side changed while
-        wrapped, a wrapped path's points are within ``max_step_rad`` of the line through the
-        centre (the plane of the path is undetermined), or a point is inside (then the
-        previous state is kept); ``state.ok = prev.ok & ~ambiguous``.
+        `SegmentTransition` ``(state, ambiguous)``: ``state.side`` about this sample's ``n``,
+        ``turns = 0``, ``angle`` in [0, pi] for a carried wrap; ambiguous where the wrap angle
+        moved by more than ``max_step_rad`` (a coarse entry or release included), the cable
+        slipped off an arc beyond pi, the plane of the path is ill-defined in the step (see the
+        module docstring), or a point is inside the sphere (then the previous state is kept);
+        ``state.ok = prev.ok & ~ambiguous``.
     """
-    new = memoryless_state(p0, p1, radius, sidesite)
+    del sidesite
     p0 = jax.lax.stop_gradient(jnp.asarray(p0))
     p1 = jax.lax.stop_gradient(jnp.asarray(p1, p0.dtype))
     dtype = p0.dtype
     r = jax.lax.stop_gradient(jnp.asarray(radius, dtype))
-    n0, _, _, u1, v1 = _plane(p0, p1)
+    n0, _, _, u1, v1, nrm, cn = _plane_full(p0, p1)
     g = circle_geometry(n0, jnp.zeros_like(n0), u1, v1, r)
+    big_g = g.gamma0 + g.gamma1
+    delta = jnp.abs(g.delta)  # in [0, pi] (its sign is only round-off on the fallback plane)
+    a_short = delta - big_g  # side +1 about n
+    a_long = TWO_PI - delta - big_g  # side -1 about n
     angle_prev = prev.angle.astype(dtype)
+    wrapped_prev = prev.side != 0
+
+    plane_ambiguous = jnp.zeros(jnp.shape(delta), bool)
+    side_c = prev.side
+    if prev_p0 is not None and prev_p1 is not None:
+        q0 = jax.lax.stop_gradient(jnp.asarray(prev_p0, dtype))
+        q1 = jax.lax.stop_gradient(jnp.asarray(prev_p1, dtype))
+        m0, _, _, _, _, nrm_prev, cn_prev = _plane_full(q0, q1)
+        cos_turn = sum(nrm[i] * nrm_prev[i] for i in range(3))
+        side_c = jnp.where(cos_turn < 0, -prev.side, prev.side)
+        n1 = safe_norm_components(*_split(p1))
+        m1 = safe_norm_components(*_split(q1))
+        sin_new = cn / jnp.where(n0 * n1 > 0, n0 * n1, 1.0)
+        sin_prev = cn_prev / jnp.where(m0 * m1 > 0, m0 * m1, 1.0)
+        lo0 = jnp.minimum(n0, m0)
+        lo1 = jnp.minimum(n1, m1)
+        sigma = safe_norm_components(*_split(p0 - q0)) / jnp.where(lo0 > 0, lo0, 1.0)
+        sigma = sigma + safe_norm_components(*_split(p1 - q1)) / jnp.where(lo1 > 0, lo1, 1.0)
+        collinear = jnp.minimum(sin_new, sin_prev) <= SPHERE_PLANE_STEP_FACTOR * sigma
+        unresolved = cos_turn < math.cos(SPHERE_PLANE_TURN_MAX_RAD)
+        plane_ambiguous = collinear & unresolved
+
+    # Wrapped: continue on the carried side (a_short released at 0; a_long slips beyond pi).
+    a_cont = jnp.where(side_c > 0, a_short, a_long)
+    stays = wrapped_prev & (a_cont >= 0) & (a_cont <= jnp.pi)
+    slips = wrapped_prev & (side_c < 0) & (a_cont > jnp.pi)
+    jump_ambiguous = wrapped_prev & ~slips & (jnp.abs(a_cont - angle_prev) > max_step_rad)
+    # Straight, just released or slipped: the shortest path (wrapped where the segment cuts).
+    enters = a_short > 0
+    entry_ambiguous = (~wrapped_prev) & enters & (a_short > max_step_rad)
+    side = jnp.where(stays, side_c, jnp.where(enters, 1, 0)).astype(jnp.int32)
+    angle = jnp.where(stays, a_cont, jnp.where(enters, a_short, 0.0))
+    plane_ambiguous = plane_ambiguous & (wrapped_prev | (side != 0))
+
     invalid = ~g.outside
-    jump = jnp.abs(new.angle - angle_prev) > max_step_rad
-    flip = (prev.side != 0) & (new.side != 0) & (prev.side != new.side)
-    antipodal = (new.side != 0) & ((jnp.pi - g.delta) < max_step_rad)
-    ambiguous = jump | flip | antipodal | invalid
-    side = jnp.where(invalid, prev.side, new.side).astype(jnp.int32)
-    angle = jnp.where(invalid, angle_prev, new.angle)
-    ok = prev.ok & new.ok & ~ambiguous
-    return SegmentTransition(WrapSegmentState(side, jnp.zeros_like(side), angle, ok), ambiguous)
+    side = jnp.where(invalid, prev.side, side).astype(jnp.int32)
+    angle = jnp.where(invalid, angle_prev, angle)
+    ambiguous = jump_ambiguous | entry_ambiguous | slips | plane_ambiguous | invalid
+    shape = jnp.broadcast_shapes(side.shape, angle.shape, ambiguous.shape, jnp.shape(prev.ok))
+    side = jnp.broadcast_to(side, shape)
+    ambiguous = jnp.broadcast_to(ambiguous, shape)
+    state = WrapSegmentState(
+        side,
+        jnp.zeros(shape, jnp.int32),
+        jnp.broadcast_to(angle, shape),
+        jnp.broadcast_to(prev.ok, shape) & ~ambiguous,
+    )
+    return SegmentTransition(state, ambiguous)
 
 
 def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:

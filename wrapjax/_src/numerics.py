@@ -39,3 +39,17 @@ POSE_DAMPING_MIN = 1e-12
 POSE_DAMPING_MAX = 1e8
 POSE_MAX_STEP_RAD = 0.5
 POSE_STEP_TOL_FACTOR = 0.01
+
+# Sphere wrap continuity (wrapjax/_src/kernels/sphere.py): a step is ambiguous where the plane
+# of the path is ill-defined in it: the points and the centre nearly collinear at either end,
+# min(sin Delta) <= SPHERE_PLANE_STEP_FACTOR x the step's relative size, and the plane normal
+# turned by more than SPHERE_PLANE_TURN_MAX_RAD between the samples.
+SPHERE_PLANE_STEP_FACTOR = 2.0
+SPHERE_PLANE_TURN_MAX_RAD = 0.25 * math.pi
+
+# Cable-cable interference (wrapjax/_src/statics/interference.py): two segments are treated as
+# parallel (no interior closest point) where |d1 x d2|^2 <= INTERFERENCE_PARALLEL_SIN2 |d1|^2
+# |d2|^2 (sin^2 of their angle); golden-section iterations refining the straight-helix distance
+# (the bracket shrinks by 0.618^60 ~ 3e-13).
+INTERFERENCE_PARALLEL_SIN2 = 1e-28
+INTERFERENCE_GOLDEN_ITERS = 60

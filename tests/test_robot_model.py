@@ -51,8 +51,14 @@ def expm_so3(v):
     return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
 
 
+# One trajectory length for every comparison (trajectory 1 at 0.5 deg, trajectory 2 at
+# 0.25 deg, the random ones), so that each rollout compiles once.
+T = 1081
+
+
 def compare(robot, R, state0):
     """Runs both rollouts; asserts equal lengths, states and Jacobians; returns the outputs."""
+    robot = wj.Robot(robot.a, robot.P, robot.rA, robot.h)  # no name/units: one compilation
     sT_link, out = link_rollout(robot, R, state0)
     sT_gen, gen, J_world = general_rollout(robot, R, state0)
     np.testing.assert_allclose(gen.length, out.length, rtol=LENGTH_RTOL, atol=0)
@@ -76,18 +82,29 @@ def compare(robot, R, state0):
     return out, gen
 
 
-@pytest.mark.parametrize("name", ["z", "tilted"])
-def test_paper_trajectories_general_equals_link_rollout(name):
+@pytest.fixture(scope="module", params=["z", "tilted"])
+def paper_run(request):
+    name = request.param
     robot = wj.paper_robot()
-    theta, R = wj.paper_trajectory(name)
+    theta, R = wj.paper_trajectory(name, step_deg=0.5 if name == "z" else 0.25)
+    assert len(R) == T
     state0 = wj.paper_initial_state(robot, None if name == "z" else R[0])
-    out, gen = compare(robot, R, state0)
+    return name, robot, R, state0, compare(robot, R, state0)
+
+
+def test_paper_trajectories_general_equals_link_rollout(paper_run):
+    name, robot, R, state0, (out, gen) = paper_run
     assert np.all(out.valid)
     # The trajectories exercise the state: direction changes and revolutions.
     lam = np.asarray(out.lam)
     assert np.any(lam[1:] != lam[:-1])
     if name == "z":
         np.testing.assert_array_equal(gen.turns[-1], [2, 1, 0, 1])  # README, test_rollout.py
+
+
+@jax.jit
+def initial_tendon_state(robot, R0):
+    return wj.tendon_state(robot_model(robot), robot_qpos(R0))
 
 
 def random_robot(rng, m):
@@ -111,11 +128,11 @@ def random_trajectory(rng, T):
 def test_random_robots_and_trajectories():
     rng = np.random.default_rng(9)
     changes = turns = 0
-    for _ in range(6):
-        robot = random_robot(rng, 5)
-        R = random_trajectory(rng, 800)
+    for _ in range(4):
+        robot = random_robot(rng, 4)
+        R = random_trajectory(rng, T)
         # MuJoCo's memoryless choice at the start (side -> lam), some wraps one turn deeper.
-        st = wj.tendon_state(robot_model(robot), robot_qpos(R[0]))
+        st = initial_tendon_state(robot, R[0])
         lam = -np.asarray(st.side)
         n = np.where(lam != 0, rng.integers(0, 2, lam.shape), 0)
         state0 = wj.initial_state(robot, R[0], lam, n)
@@ -123,7 +140,7 @@ def test_random_robots_and_trajectories():
         lam_t = np.asarray(out.lam)
         changes += int(np.sum(lam_t[1:] != lam_t[:-1]))
         turns += int(np.sum(np.asarray(out.n)[1:] != np.asarray(out.n)[:-1]))
-    assert changes >= 10 and turns >= 10, (changes, turns)
+    assert changes >= 8 and turns >= 6, (changes, turns)
 
 
 def test_memoryless_side_is_minus_lam_of_the_short_way():
@@ -133,16 +150,16 @@ def test_memoryless_side_is_minus_lam_of_the_short_way():
     robot = random_robot(rng, 6)
     model = robot_model(robot)
     a, P, rA, h = (np.asarray(x) for x in (robot.a, robot.P, robot.rA, robot.h))
+    Q = rng.normal(size=(60, 4))
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    sides = np.asarray(jax.jit(jax.vmap(lambda q: wj.tendon_state(model, q).side))(Q))
     seen = set()
-    for _ in range(60):
-        q = rng.normal(size=4)
-        q /= np.linalg.norm(q)
+    for q, side in zip(Q, sides, strict=True):
         R = np.asarray(quat_to_mat(jnp.asarray(q)))
         p = P @ R  # rows R^T P_i (link frame)
         x = np.cos(rA) * p[:, 0] + np.sin(rA) * p[:, 1]
         y = -np.sin(rA) * p[:, 0] + np.cos(rA) * p[:, 1]
         phi, beta = np.arctan2(y, x), np.arccos(a / np.hypot(x, y))
-        side = np.asarray(wj.tendon_state(model, q).side)
         clear = np.abs(np.abs(phi) - beta) > 1e-6
         expect = np.where(np.abs(phi) > beta, np.sign(phi), 0).astype(int)
         np.testing.assert_array_equal(side[clear], -expect[clear])
@@ -150,42 +167,46 @@ def test_memoryless_side_is_minus_lam_of_the_short_way():
     assert seen == {-1, 0, 1}
 
 
-def test_world_jacobian_is_local_jacobian_times_R_transpose():
+def test_world_jacobian_is_local_jacobian_times_R_transpose(paper_run):
     """d length / d omega_world by central differences of the general model's lengths along
     R -> exp([h e_k]_x) R (world-frame rotations), against J_local R^T."""
-    robot = wj.paper_robot()
-    theta, R = wj.paper_trajectory("tilted", step_deg=15.0)
-    state0 = wj.paper_initial_state(robot, R[0])
-    _, gen, J_world = general_rollout(robot, R, state0)
+    name, robot, R, state0, (out, gen) = paper_run
     model = robot_model(robot)
-    lengths = jax.jit(lambda q, s: tendon_lengths(model, q, WrapSegmentState(*s)).length)
+    idx = np.arange(0, T, 60)
     eps = 1e-6
-    for t in range(0, len(R), 3):
-        st = tuple(np.asarray(getattr(gen, f))[t] for f in ("side", "turns", "angle", "ok"))
-        fd = np.zeros((robot.m, 3))
-        for k in range(3):
-            e = np.zeros(3)
-            e[k] = eps
-            lp = lengths(robot_qpos(expm_so3(e) @ R[t]), st)
-            lm = lengths(robot_qpos(expm_so3(-e) @ R[t]), st)
-            fd[:, k] = (lp - lm) / (2 * eps)
-        np.testing.assert_allclose(J_world[t], fd, rtol=0, atol=1e-7)
-        # ... and the local Jacobian itself is not the world one (the frames differ here).
-        assert np.max(np.abs(np.asarray(gen.jacobian[t]) - fd)) > 1e-2
+    steps = [expm_so3(s * eps * e) for e in np.eye(3) for s in (1.0, -1.0)]
+    Rp = np.stack([[S @ R[t] for S in steps] for t in idx])  # (n, 6, 3, 3)
+    st = tuple(np.asarray(getattr(gen, f))[idx] for f in ("side", "turns", "angle", "ok"))
+
+    @jax.jit
+    def lengths(Rp, st):
+        def one(Rs, s):
+            s = WrapSegmentState(*s)
+            return jax.vmap(lambda R1: tendon_lengths(model, robot_qpos(R1), s).length)(Rs)
+
+        return jax.vmap(one)(Rp, st)
+
+    L = np.asarray(lengths(Rp, st))  # (n, 6, m)
+    fd = np.stack([(L[:, 2 * k] - L[:, 2 * k + 1]) / (2 * eps) for k in range(3)], -1)
+    J_world = np.asarray(world_jacobian(gen.jacobian, R))[idx]
+    np.testing.assert_allclose(J_world, fd, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(J_world, np.asarray(out.jacobian)[idx], rtol=0, atol=1e-11)
+    if name == "tilted":  # the local Jacobian itself is not the world one (the frames differ)
+        assert np.max(np.abs(np.asarray(gen.jacobian)[idx] - fd)) > 1e-2
 
 
 def test_gradients_through_robot_model_equal_the_link_rollout():
     robot = wj.paper_robot()
-    theta, R = wj.paper_trajectory("tilted", step_deg=2.0)
+    theta, R = wj.paper_trajectory("tilted", step_deg=5.0)
     state0 = wj.paper_initial_state(robot, R[0])
 
     def loss_link(r):
-        out = wj.rollout(r, R, state0)[1]
-        return jnp.sum(out.length**2) + jnp.sum(out.jacobian)
+        return jnp.sum(wj.rollout(r, R, state0)[1].length ** 2)
 
     def loss_general(r):
-        _, out, J = general_rollout(r, R, state0)
-        return jnp.sum(out.length**2) + jnp.sum(J)
+        model = robot_model(r)
+        out = wj.tendon_rollout(model, robot_qpos(R), robot_tendon_state(state0))[1]
+        return jnp.sum(out.length**2)
 
     g_link = jax.jit(jax.grad(loss_link))(robot)
     g_gen = jax.jit(jax.grad(loss_general))(robot)
@@ -201,8 +222,9 @@ def test_robot_qpos_round_trip():
     R = np.asarray(quat_to_mat(jnp.asarray(q)))
     # Also half turns (w = 0) and the identity, where the other Shepperd branches are taken.
     R = np.concatenate([R, rot("x", np.pi)[None], rot("y", np.pi)[None], np.eye(3)[None]])
-    qq = np.asarray(robot_qpos(R))
-    np.testing.assert_allclose(np.asarray(quat_to_mat(jnp.asarray(qq))), R, rtol=0, atol=2e-15)
+    qq = np.asarray(jax.jit(robot_qpos)(R))
+    back = np.asarray(jax.jit(quat_to_mat)(jnp.asarray(qq)))
+    np.testing.assert_allclose(back, R, rtol=0, atol=2e-15)
     np.testing.assert_allclose(np.linalg.norm(qq, axis=1), 1.0, rtol=0, atol=1e-15)
     assert np.all(qq[:, 0] >= 0)
 

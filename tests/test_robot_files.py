@@ -372,3 +372,106 @@ def test_example_file_is_the_paper_robot():
     s = wj.paper_initial_state(paper)
     for f in ("lam", "n", "w"):
         np.testing.assert_array_equal(getattr(loaded.state, f), getattr(s, f))
+
+
+# --- issue 11 item 2: the cable diameter (static metadata, in [robot]) -------------------------
+
+
+def test_cable_diameter_is_static_metadata_kept_everywhere():
+    r = _robot(name="rig", units="m", cable_diameter=0.004)
+    assert r.cable_diameter == 0.004 and isinstance(r.cable_diameter, float)
+    assert _robot().cable_diameter is None
+    leaves, treedef = jax.tree_util.tree_flatten(r)
+    assert len(leaves) == 4  # not a leaf
+    back = jax.tree_util.tree_unflatten(treedef, leaves)
+    assert back.cable_diameter == 0.004
+    assert treedef != jax.tree_util.tree_structure(_robot(name="rig", units="m"))
+    assert jax.jit(lambda x: x)(r).cable_diameter == 0.004
+    g = jax.grad(lambda x: jnp.sum(x.P**2))(r)
+    assert g.cable_diameter == 0.004
+    assert jax.tree_util.tree_map(lambda x: -x, r).cable_diameter == 0.004
+    assert r.astype(jnp.float32).cable_diameter == 0.004
+    assert r.replace(h=[1.0, 2.0, 3.0, 4.0]).cable_diameter == 0.004
+    assert r.replace(cable_diameter=0.01).cable_diameter == 0.01
+    assert r.replace(cable_diameter=None).cable_diameter is None
+    assert jax.jit(lambda x: x.replace_unchecked(h=x.h * 2))(r).cable_diameter == 0.004
+    assert "cable_diameter=0.004" in repr(r)
+    # An aux of the older two fields (name, units) still unflattens, without a diameter.
+    from wrapjax._src.robot import _unflatten
+
+    old = _unflatten(("rig", "m"), tuple(getattr(r, f) for f in ("a", "P", "rA", "h", "L")))
+    assert (old.name, old.units, old.cable_diameter) == ("rig", "m", None)
+
+    @jax.jit
+    def uses_it(x):  # static: usable as a Python number under jit
+        return x.a * x.cable_diameter
+
+    assert float(uses_it(r)) == pytest.approx(1.0 * 0.004)
+
+
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        (0.0, r"Robot\.cable_diameter: expected a finite diameter > 0, got 0\.0"),
+        (-0.2, r"Robot\.cable_diameter: expected a finite diameter > 0, got -0\.2"),
+        (float("nan"), r"Robot\.cable_diameter: expected a finite diameter > 0, got nan"),
+        (float("inf"), r"Robot\.cable_diameter: expected a finite diameter > 0, got inf"),
+        (True, r"Robot\.cable_diameter: expected a number or None, got True"),
+        ("0.2", r"Robot\.cable_diameter: expected one number"),
+        ([0.2, 0.3], r"Robot\.cable_diameter: expected one number"),
+    ],
+)
+def test_cable_diameter_refused(value, match):
+    with pytest.raises(ValueError, match=match):
+        _robot(cable_diameter=value)
+    with pytest.raises(ValueError, match=match):
+        _robot().replace(cable_diameter=value)
+
+
+def test_cable_diameter_accepts_numpy_and_integer_values():
+    assert _robot(cable_diameter=np.float32(0.25)).cable_diameter == 0.25
+    assert _robot(cable_diameter=np.array(2)).cable_diameter == 2.0
+    assert _robot(cable_diameter=1).cable_diameter == 1.0
+
+
+def test_toml_cable_diameter_round_trip(tmp_path):
+    f = _write(tmp_path, RIG_M.replace("a = 0.02", "a = 0.02\ncable_diameter = 0.003"))
+    r = wj.load_robot(f)
+    assert r.cable_diameter == 0.003
+    assert wj.load(f).robot.cable_diameter == 0.003
+    out = tmp_path / "saved.toml"
+    wj.save_robot(r, out)  # kept on save
+    assert wj.load_robot(out).cable_diameter == 0.003
+    wj.save_robot(r, out, cable_diameter=0.005)  # overridden on save
+    assert wj.load_robot(out).cable_diameter == 0.005
+    # An integer is a number; the file without the key gives None and saves without it.
+    f2 = _write(tmp_path, RIG_M.replace("a = 0.02", "a = 0.02\ncable_diameter = 1"), "i.toml")
+    assert wj.load_robot(f2).cable_diameter == 1.0
+    wj.save_robot(wj.load_robot(_write(tmp_path, RIG_M, "none.toml")), out)
+    assert "cable_diameter" not in out.read_text()
+    assert wj.load_robot(out).cable_diameter is None
+    with pytest.raises(ValueError, match=r"Robot\.cable_diameter: expected a finite diameter"):
+        wj.save_robot(r, out, cable_diameter=-1.0)
+
+
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        ('"0.2"', r"key 'cable_diameter': expected a number, got the string '0\.2'"),
+        ("true", r"key 'cable_diameter': expected a number, got the boolean true"),
+        ("nan", r"key 'cable_diameter': expected a finite number, got nan"),
+        ("inf", r"key 'cable_diameter': expected a finite number, got inf"),
+        ("0.0", r"key 'cable_diameter': expected a diameter > 0, got 0\.0"),
+        ("-0.1", r"key 'cable_diameter': expected a diameter > 0, got -0\.1"),
+        ("[0.1, 0.2]", r"key 'cable_diameter': expected a number, got an array"),
+    ],
+)
+def test_toml_cable_diameter_refused_naming_file_and_key(tmp_path, value, match):
+    f = _write(tmp_path, RIG_M.replace("a = 0.02", f"a = 0.02\ncable_diameter = {value}"))
+    with pytest.raises(ValueError, match=r"\[robot\]: " + match) as info:
+        wj.load_robot(f)
+    assert str(f) in str(info.value)
+    # In [[cable]] it is an unknown key (one diameter for every cable, in [robot]).
+    f = _write(tmp_path, RIG_M.replace("h = 0.32", "h = 0.32\ncable_diameter = 0.1"), "c.toml")
+    with pytest.raises(ValueError, match=r"cable 2: unknown key\(s\) \['cable_diameter'\]"):
+        wj.load_robot(f)

@@ -1,9 +1,14 @@
 """The robot description: a cylindrical link on a spherical joint and its cables.
 
 `Robot` is a JAX pytree whose array fields are the parameters a designer differentiates
-(`a`, `P`, `rA`, `h`, and the optional link length `L`). Its `name` and `units` are static
-metadata (pytree aux data, not leaves): they are carried unchanged through `jit`, `grad`,
-`tree_map` and unflattening, and never differentiated. Validation runs only in the
+(`a`, `P`, `rA`, `h`, and the optional link length `L`). Its `name`, `units` and
+`cable_diameter` are static metadata (pytree aux data, not leaves): they are carried unchanged
+through `jit`, `grad`, `tree_map`, `astype` and unflattening, and never differentiated.
+The cable diameter is a physical given used by the cable-cable interference test (a boolean
+per pose), not a design variable: keeping it out of the leaves leaves the pytree structure,
+gradient pytrees and optimiser states of the design code unchanged. Where a gradient with
+respect to the diameter is wanted (the clearances are affine in it), pass it explicitly as
+the traced `cable_diameter=` argument of `wrapjax.cable_interference`. Validation runs only in the
 user-facing constructor, on concrete values; pytree reconstruction (inside `jit`, `grad`,
 optax updates) bypasses it, so gradient pytrees of any value are legal.
 """
@@ -11,16 +16,22 @@ optax updates) bypasses it, so gradient pytrees of any value are legal.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Robot", "validate_robot_arrays", "validate_robot_metadata"]
+__all__ = [
+    "Robot",
+    "validate_cable_diameter",
+    "validate_robot_arrays",
+    "validate_robot_metadata",
+]
 
 _FIELDS = ("a", "P", "rA", "h", "L")
-_META = ("name", "units")
+_META = ("name", "units", "cable_diameter")
 
 
 def _float_dtype(dtype: Any) -> Any:
@@ -122,6 +133,10 @@ class Robot:
         name: optional str, a label (static metadata, not a pytree leaf).
         units: optional str, the length unit of `a`, `P`, `h`, `L` (e.g. "cm", "m"); used to
             label plots and written to robot files (static metadata, not a pytree leaf).
+        cable_diameter: optional float, the diameter of every cable in the robot's length
+            unit (> 0), for the cable-cable interference test (`wrapjax.cable_interference`,
+            the `cables_clear` region of `wrapjax.workspace`); None = not given (static
+            metadata, not a pytree leaf).
     """
 
     a: jax.Array
@@ -131,6 +146,7 @@ class Robot:
     L: jax.Array | None
     name: str | None
     units: str | None
+    cable_diameter: float | None
 
     def __init__(
         self,
@@ -143,6 +159,7 @@ class Robot:
         dtype: Any = None,
         name: str | None = None,
         units: str | None = None,
+        cable_diameter: float | None = None,
     ):
         """Validates the parameters and stores them as JAX arrays of `dtype`.
 
@@ -157,12 +174,14 @@ class Robot:
             name: optional label.
             units: optional length unit (e.g. "cm", "m"), for labels and files only: no
                 value is converted.
+            cable_diameter: optional diameter of the cables, robot length unit, finite and
+                > 0 (stored as a Python float).
 
         Raises:
             ValueError: on bad input, naming the field (see `validate_robot_arrays`).
         """
         vals = validate_robot_arrays(a, P, rA, h, L)
-        meta = validate_robot_metadata(name, units)
+        meta = (*validate_robot_metadata(name, units), validate_cable_diameter(cable_diameter))
         dt = _float_dtype(dtype)
         for field, val in zip(_FIELDS, vals, strict=True):
             object.__setattr__(self, field, None if val is None else jnp.asarray(val, dtype=dt))
@@ -186,7 +205,8 @@ class Robot:
     def replace(self, **changes: Any) -> Robot:
         """A validated copy with some fields replaced (e.g. `robot.replace(h=new_h)`).
 
-        `name` and `units` are kept unless given in `changes`.
+        `name`, `units` and `cable_diameter` are kept unless given in `changes` (give
+        `cable_diameter=None` to drop the diameter).
         """
         kw = {f: getattr(self, f) for f in _FIELDS + _META}
         kw.update(changes)
@@ -195,7 +215,8 @@ class Robot:
     def replace_unchecked(self, **changes: Any) -> Robot:
         """A copy with some array fields replaced, without validation (works under `jit`).
 
-        Keeps `name` and `units` (the pytree structure is unchanged), so the result can be
+        Keeps `name`, `units` and `cable_diameter` (the pytree structure is unchanged), so
+        the result can be
         combined with `self` in `tree_map` (e.g. optax updates).
         """
         bad = set(changes) - set(_FIELDS)
@@ -225,7 +246,37 @@ def validate_robot_metadata(name: Any, units: Any) -> tuple[str | None, str | No
     return name, units
 
 
-def _aux(r: Robot) -> tuple[str | None, str | None]:
+def validate_cable_diameter(value: Any) -> float | None:
+    """Checks a cable diameter (None, or a real number that is finite and > 0).
+
+    Returns:
+        None or the diameter as a Python float.
+
+    Raises:
+        ValueError: naming `Robot.cable_diameter`, for a value that is not a real number (a
+            boolean, a string, an array of several values, a traced value) or is not finite
+            and > 0.
+    """
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or isinstance(value, jax.core.Tracer):
+        raise ValueError(f"Robot.cable_diameter: expected a number or None, got {value!r}")
+    try:
+        arr = np.asarray(value)
+    except Exception:  # noqa: BLE001 (any object numpy cannot read)
+        arr = None
+    if arr is None or arr.shape != () or arr.dtype.kind not in "iuf":
+        raise ValueError(
+            f"Robot.cable_diameter: expected one number (the diameter of every cable) or "
+            f"None, got {value!r}"
+        )
+    d = float(arr)
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"Robot.cable_diameter: expected a finite diameter > 0, got {d!r}")
+    return d
+
+
+def _aux(r: Robot) -> tuple:
     return tuple(getattr(r, f, None) for f in _META)
 
 
@@ -234,11 +285,14 @@ def _flatten_with_keys(r: Robot):
     return children, _aux(r)
 
 
-def _unflatten(aux: tuple[str | None, str | None] | None, children) -> Robot:
+def _unflatten(aux: tuple | None, children) -> Robot:
     obj = object.__new__(Robot)
     for field, val in zip(_FIELDS, children, strict=True):
         object.__setattr__(obj, field, val)
-    for field, val in zip(_META, aux if aux is not None else (None, None), strict=True):
+    # A shorter aux (callers written before `cable_diameter`: (name, units)) means None for
+    # the rest.
+    aux = tuple(aux if aux is not None else ()) + (None,) * (len(_META) - len(aux or ()))
+    for field, val in zip(_META, aux, strict=True):
         object.__setattr__(obj, field, val)
     return obj
 

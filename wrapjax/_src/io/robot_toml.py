@@ -8,6 +8,7 @@ numbered from 1 in the order of their `[[cable]]` tables, in every message)::
     units = "cm"          # optional length unit (labels and files; nothing is converted)
     a = 1.0
     L = 100.0             # optional link length
+    cable_diameter = 0.2  # optional diameter of the cables (interference test), > 0
 
     [[cable]]
     P = [39.0, 0.0, 0.0]  # base point, world frame (at R = I the link points along world +z)
@@ -17,7 +18,8 @@ numbered from 1 in the order of their `[[cable]]` tables, in every message)::
     n = 0                 # optional initial revolutions, or wrap_angle = 4.738 (rad)
 
 Every value is type-checked when read (numbers are TOML integers or floats, never booleans or
-strings; `lam` and `n` are integers; `name` and `units` strings), and the error names the file,
+strings; `lam` and `n` are integers; `name` and `units` strings; `cable_diameter` a finite
+number > 0), and the error names the file,
 the table (`[robot]` or `cable i`) and the key. `rA` of more than 2 pi in magnitude is accepted
 with a warning (probably degrees written in the radian key).
 """
@@ -32,7 +34,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from wrapjax._src.robot import Robot
+from wrapjax._src.robot import Robot, validate_cable_diameter
 from wrapjax._src.state import WrapState, WrapStateError, initial_state
 
 if sys.version_info >= (3, 11):
@@ -43,7 +45,7 @@ else:  # pragma: no cover
 __all__ = ["load", "load_robot", "load_initial", "save_robot", "InitialSpec", "LoadedRobot"]
 
 _TOP_KEYS = {"robot", "cable"}
-_ROBOT_KEYS = {"name", "units", "a", "L"}
+_ROBOT_KEYS = {"name", "units", "a", "L", "cable_diameter"}
 _CABLE_KEYS = {"P", "rA", "rA_deg", "h", "lam", "n", "wrap_angle"}
 
 InitialSpec = dict  # {"lam": (m,), "n": (m,) or None, "wrap_angle": (m,) or None}
@@ -155,6 +157,13 @@ def _read(path: str | Path) -> tuple[dict, list[dict], str]:
     _check_number(ctx, "a", rob["a"])
     if "L" in rob:
         _check_number(ctx, "L", rob["L"])
+    if "cable_diameter" in rob:
+        _check_number(ctx, "cable_diameter", rob["cable_diameter"])
+        if not rob["cable_diameter"] > 0:
+            raise ValueError(
+                f"{ctx}: key 'cable_diameter': expected a diameter > 0, got "
+                f"{rob['cable_diameter']!r}"
+            )
     for key in ("name", "units"):
         if key in rob:
             _check_string(ctx, key, rob[key])
@@ -218,6 +227,7 @@ def load_robot(path: str | Path, dtype: Any = None) -> Robot:
             dtype=dtype,
             name=rob.get("name"),
             units=rob.get("units"),
+            cable_diameter=None if "cable_diameter" not in rob else float(rob["cable_diameter"]),
         )
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from exc
@@ -301,6 +311,7 @@ def save_robot(
     wrap_angle: Any = None,
     name: str | None = None,
     units: str | None = None,
+    cable_diameter: float | None = None,
 ) -> None:
     """Writes `robot` (and optionally an initial state) as a TOML file `load_robot` reads.
 
@@ -309,11 +320,17 @@ def save_robot(
         path: the file to write.
         lam, n, wrap_angle: optional (m,) initial state per cable (give `n` or `wrap_angle`).
         name, units: written instead of `robot.name` / `robot.units` when given.
+        cable_diameter: written instead of `robot.cable_diameter` when given (checked: a
+            finite number > 0).
     """
     import tomli_w
 
     name = robot.name if name is None else name
     units = robot.units if units is None else units
+    if cable_diameter is None:
+        cable_diameter = getattr(robot, "cable_diameter", None)
+    else:
+        cable_diameter = validate_cable_diameter(cable_diameter)
     rob: dict[str, Any] = {}
     if name is not None:
         rob["name"] = str(name)
@@ -322,6 +339,8 @@ def save_robot(
     rob["a"] = float(np.asarray(robot.a))
     if robot.L is not None:
         rob["L"] = float(np.asarray(robot.L))
+    if cable_diameter is not None:
+        rob["cable_diameter"] = float(cable_diameter)
     cables = []
     P, rA, h = (np.asarray(x, dtype=np.float64) for x in (robot.P, robot.rA, robot.h))
     for i in range(robot.m):

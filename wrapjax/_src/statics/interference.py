@@ -50,7 +50,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wrapjax._src.numerics import TWO_PI, safe_norm_components
+from wrapjax._src.numerics import (
+    INTERFERENCE_GOLDEN_ITERS,
+    INTERFERENCE_PARALLEL_SIN2,
+    TWO_PI,
+    safe_norm_components,
+)
 from wrapjax._src.robot import Robot
 from wrapjax._src.rollout import RolloutOutput, pose_kinematics
 from wrapjax._src.state import WrapState
@@ -64,12 +69,6 @@ __all__ = [
 ]
 
 DEFAULT_CROSS_SAMPLES = 64
-# Numerical constants of this module (to move to wrapjax/_src/numerics.py, which another helper
-# is editing): two segments are treated as parallel (no interior closest point) where
-# |d1 x d2|^2 <= this * |d1|^2 |d2|^2 (sin^2 of their angle); golden-section iterations of (c)
-# (the bracket shrinks by 0.618^60 ~ 3e-13).
-INTERFERENCE_PARALLEL_SIN2 = 1e-28
-INTERFERENCE_GOLDEN_ITERS = 60
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0  # 1 / golden ratio
 
 

@@ -117,7 +117,7 @@ def test_bounds_refused_before_tracing():
     W = jnp.ones((3, 4))
     with pytest.raises(ValueError, match="t_min"):
         wrench_feasible(W, jnp.zeros(3), -1.0, 2.0)
-    with pytest.raises(ValueError, match=r"t_min\[0\].*t_max"):
+    with pytest.raises(ValueError, match=r"cable 1: t_min.*t_max"):
         tension_distribution(W, jnp.zeros(3), 3.0, 2.0)
     with pytest.raises(ValueError, match="t_max"):
         wrench_feasible(W, jnp.zeros(3), 0.0, [1.0, 2.0])

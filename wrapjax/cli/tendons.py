@@ -127,7 +127,10 @@ def load_model(source, float32: bool = False):
     import wrapjax as wj
 
     with jax.enable_x64(True):
-        model = wj.load_mjcf(source)
+        try:
+            model = wj.load_mjcf(source)
+        except ValueError as exc:  # MuJoCo's compiler messages span lines: one line here
+            raise ValueError(" ".join(str(exc).split())) from exc
         leaves, treedef = jax.tree_util.tree_flatten(model)
         leaves = [np.asarray(v) for v in leaves]
     dt = jnp.float32 if float32 or not jax.config.jax_enable_x64 else jnp.float64

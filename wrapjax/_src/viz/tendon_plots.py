@@ -114,7 +114,7 @@ def plot_tendon_piece(
     per = ""
     if d >= 0:
         jd = next(q for q in range(model.njnt) if model.jnt_dofadr[q] == d)
-        per = f" ({unit}/rad)" if model.jnt_type[jd] == "hinge" and unit else ""
+        per = f" ({unit})" if model.jnt_type[jd] == "hinge" and unit else ""  # length per rad
         if model.jnt_type[jd] == "slide":
             per = " (dimensionless)"
     ax_l.set_ylabel("tendon length" + lu)

@@ -11,6 +11,8 @@ Public API (everything else lives in private modules):
 * `jacobian_closed_form`, `jacobian_autodiff`: length Jacobians d length / d omega.
 * `rot_x`, `rot_y`, `rot_z`, `euler_zyx_deg`, `interpolate_rotations`: rotations.
 * `paper_robot`, `paper_initial_state`, `paper_trajectory`: the paper's example.
+* `save_mjcf`, `mjcf_xml`: a `Model` as MuJoCo MJCF; `robot_model`, `robot_qpos`,
+  `robot_tendon_state`, `tendon_wrap_state`, `world_jacobian`: the link robot as a `Model`.
 * `structure_matrix`, `LinkWeight`, `external_torque`: statics of one pose.
 * `wrench_closure`, `wrench_feasible`, `tension_distribution`: per-pose tension tests.
 * `workspace`, `euler_grid`, `tilt_grid`, `OrientationGrid`, `WorkspaceResult`: maps of the
@@ -36,6 +38,8 @@ Layout (dependencies point one way, top to bottom):
 
 from wrapjax import design as design
 from wrapjax._src.io.mjcf import load_mjcf as load_mjcf
+from wrapjax._src.io.mjcf_write import mjcf_xml as mjcf_xml
+from wrapjax._src.io.mjcf_write import save_mjcf as save_mjcf
 from wrapjax._src.io.robot_toml import LoadedRobot as LoadedRobot
 from wrapjax._src.io.robot_toml import load as load
 from wrapjax._src.io.robot_toml import load_initial as load_initial
@@ -87,6 +91,11 @@ from wrapjax._src.tendon.rollout import TendonOutput as TendonOutput
 from wrapjax._src.tendon.rollout import TendonState as TendonState
 from wrapjax._src.tendon.rollout import tendon_rollout as tendon_rollout
 from wrapjax._src.tendon.rollout import tendon_state as tendon_state
+from wrapjax._src.tree.from_robot import robot_model as robot_model
+from wrapjax._src.tree.from_robot import robot_qpos as robot_qpos
+from wrapjax._src.tree.from_robot import robot_tendon_state as robot_tendon_state
+from wrapjax._src.tree.from_robot import tendon_wrap_state as tendon_wrap_state
+from wrapjax._src.tree.from_robot import world_jacobian as world_jacobian
 from wrapjax._src.tree.kinematics import body_poses as body_poses
 from wrapjax._src.tree.model import Model as Model
 from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
@@ -139,6 +148,7 @@ __all__ = [
     "load_robot",
     "load_trajectory",
     "load_workspace",
+    "mjcf_xml",
     "paper_initial_state",
     "paper_robot",
     "paper_trajectory",
@@ -148,20 +158,26 @@ __all__ = [
     "pose_from_lengths",
     "pose_kinematics",
     "resolve_state",
+    "robot_model",
+    "robot_qpos",
+    "robot_tendon_state",
     "rollout",
     "rot_x",
     "rot_y",
     "rot_z",
+    "save_mjcf",
     "save_robot",
     "separating_motion",
     "step",
     "structure_matrix",
     "tendon_rollout",
     "tendon_state",
+    "tendon_wrap_state",
     "tension_distribution",
     "tilt_grid",
     "track",
     "workspace",
+    "world_jacobian",
     "wrench_closure",
     "wrench_feasible",
 ]

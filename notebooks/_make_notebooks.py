@@ -316,6 +316,126 @@ for key in ("conventional", "wrapping", "recovered"):
     return new_notebook(cells=cells, metadata=_metadata())
 
 
+def pose_example() -> nbformat.NotebookNode:
+    cells = [
+        new_markdown_cell("""\
+# 04 - Pose from measured cable lengths
+
+To control a cable robot one measures cable lengths (winch encoders) and needs the pose. With
+cables wrapped around the link the lengths depend on the wrap state (direction `lam`,
+revolutions `n`), which is history. This notebook runs the paper robot along trajectory 1
+(540 deg about Z, through every state change of the paper's Fig. 12), adds length noise,
+**tracks** the rotation and the wrap state back from the lengths, identifies the **start-up
+state** from one set of lengths, and **calibrates** the robot's base points and heights from
+measured data by gradient descent."""),
+        new_code_cell(setup(extra="import jax.numpy as jnp", plots="plot_lengths")),
+        new_code_cell("""\
+def rotation_error_rad(Ra, Rb):
+    \"\"\"Angle of Ra^T Rb, (..., 3, 3) -> (...): 2 asin(|Ra - Rb|_F / sqrt 8), exact near 0.\"\"\"
+    d = np.linalg.norm(np.asarray(Ra) - np.asarray(Rb), axis=(-2, -1))
+    return 2 * np.arcsin(np.minimum(d / np.sqrt(8.0), 1.0))
+
+
+robot, s0 = wj.paper_robot(), wj.paper_initial_state()
+theta, R = wj.paper_trajectory("z", step_deg=1.0)
+_, ro = jax.jit(wj.rollout)(robot, R, s0)
+sigma = 1e-3  # length noise, cm (10 um)
+rng = np.random.default_rng(0)
+L = np.asarray(ro.length) + sigma * rng.normal(size=ro.length.shape)
+_, tr = jax.jit(wj.track)(robot, L, s0, R[0], length_std=sigma)
+err = rotation_error_rad(R, tr.R)
+print(f"{len(theta)} samples: converged {np.mean(tr.converged):.0%}, "
+      f"lam and n recovered exactly: {bool((tr.lam == ro.lam).all() and (tr.n == ro.n).all())}")
+print(f"rotation error: median {np.degrees(np.median(err)):.2e} deg, "
+      f"max {np.degrees(err.max()):.2e} deg")"""),
+        new_markdown_cell("""\
+The error against the reported uncertainty (`PoseEstimate.covariance` for the given noise:
+`sqrt(trace)` is the expected size of the rotation error), with the samples where any cable
+changes state marked. The spin about the link axis is the weakly observed direction while
+cables are straight; wrapped cables observe it well."""),
+        new_code_cell("""\
+est = jax.jit(jax.vmap(lambda l, r, lam, n, w: wj.pose_from_lengths(
+    robot, l, wj.WrapState(lam, n, w, jnp.ones_like(lam, bool)), r, length_std=sigma,
+    transitions=False)))(L, tr.R, tr.lam, tr.n, tr.wrap_angle)
+expected = np.sqrt(np.trace(np.asarray(est.covariance), axis1=1, axis2=2))
+changes = np.nonzero(((np.diff(ro.lam, axis=0) != 0) | (np.diff(ro.n, axis=0) != 0)).any(1))[0]
+fig, ax = plt.subplots(figsize=(8, 3.5))
+ax.semilogy(theta, np.degrees(err), lw=0.8, label="|rotation error|")
+ax.semilogy(theta, np.degrees(expected), lw=1.2, label="expected (sqrt trace of covariance)")
+for t in changes:
+    ax.axvline(theta[t + 1], color="0.7", lw=0.6)
+ax.set_xlabel("theta_z (deg)")
+ax.set_ylabel("deg")
+ax.set_title("tracking with 10 um length noise (grey: a cable changes state)")
+ax.legend(fontsize=8)
+fig.tight_layout()"""),
+        new_markdown_cell("""\
+## The start-up state
+
+At switch-on neither the pose nor the wrap state is known. `identify_state` tries every
+branch and ranks the candidates. At the Table 4 pose cables 1 and 3 see their base points
+straight ahead (`phi = 0`), so wrapping either way round by the same angle gives the same
+length: several states fit exactly. A small known motion separates them."""),
+        new_code_cell("""\
+res = wj.identify_state(robot, np.asarray(ro.length[0]))
+print(res.statement)
+for c in res.candidates[:6]:
+    print(f"  lam {np.asarray(c.lam)}, n {np.asarray(c.n)}: residual {float(c.residual):.1e} cm")
+fits = [c for c in res.candidates if c.fits]
+motion = wj.separating_motion(robot, fits)
+R_after = np.asarray(R[0]) @ motion.R_delta
+_, after = wj.rollout(robot, np.stack([np.asarray(R[0]), R_after]), s0, substeps=8)
+k, rms = wj.resolve_state(robot, fits, motion, np.asarray(after.length[1]))
+print(f"separating motion: {motion.name} (predictions differ by {motion.separation:.3f} cm)")
+print(f"picked lam {np.asarray(fits[k].lam)}; true lam {np.asarray(s0.lam)}")"""),
+        new_markdown_cell("""\
+## Calibration
+
+The estimate is differentiable with respect to the robot's parameters (implicit function
+theorem), so a robot model can be fitted to data: here a "true" robot whose base points are
+0.5 cm and heights 0.3 cm off the nominal design, observed with known rotations (e.g. from a
+motion-capture session) on trajectory 2; the nominal model is fitted by adam on the squared
+rotation errors and checked on samples it was not fitted on (trajectory 1)."""),
+        new_code_cell("""\
+import optax
+
+true = robot.replace(P=robot.P + jnp.asarray([0.5, -0.5, 0.5]), h=robot.h - 0.3)
+th2, R2 = wj.paper_trajectory("tilted", step_deg=5.0)
+s2 = wj.paper_initial_state(true, np.asarray(R2[0]))
+_, ro2 = wj.rollout(true, R2, s2)
+_, ro1 = wj.rollout(true, R[::8], wj.initial_state(true, np.eye(3), lam=s0.lam, n=s0.n))
+L2 = np.asarray(ro2.length) + sigma * rng.normal(size=ro2.length.shape)
+L1 = np.asarray(ro1.length) + sigma * rng.normal(size=ro1.length.shape)
+
+
+def rot_err(rob, Ls, Rs, out):
+    est = jax.vmap(lambda l, r, lam, n, w: wj.pose_from_lengths(
+        rob, l, wj.WrapState(lam, n, w, jnp.ones_like(lam, bool)), r, transitions=False))(
+        Ls, Rs, out.lam, out.n, out.wrap_angle)
+    # |R_est - R|_F^2 = 8 sin^2(angle / 2), about 2 angle^2: a smooth squared rotation error.
+    return jnp.mean(jnp.sum((est.R - Rs) ** 2, axis=(-2, -1))) / 2
+
+
+params = {"P": robot.P, "h": robot.h}
+loss = jax.jit(lambda p: rot_err(robot.replace_unchecked(**p), L2, R2, ro2))
+grad = jax.jit(jax.grad(lambda p: rot_err(robot.replace_unchecked(**p), L2, R2, ro2)))
+opt = optax.adam(0.02)
+state = opt.init(params)
+rms = lambda p, Ls, Rs, out: np.degrees(np.sqrt(float(rot_err(
+    robot.replace_unchecked(**p), Ls, Rs, out))))
+print(f"before: train {rms(params, L2, R2, ro2):.4f} deg, "
+      f"held-out {rms(params, L1, R[::8], ro1):.4f} deg")
+for _ in range(150):
+    upd, state = opt.update(grad(params), state)
+    params = optax.apply_updates(params, upd)
+print(f"after:  train {rms(params, L2, R2, ro2):.4f} deg, "
+      f"held-out {rms(params, L1, R[::8], ro1):.4f} deg")
+print("height error before / after (cm):", np.round(np.asarray(robot.h - true.h), 3),
+      np.round(np.asarray(params["h"] - true.h), 3))"""),
+    ]
+    return new_notebook(cells=cells, metadata=_metadata())
+
+
 def _metadata() -> dict:
     return {
         "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"},
@@ -327,6 +447,7 @@ NOTEBOOKS = {
     "01_paper_example.ipynb": paper_example,
     "02_workspace.ipynb": workspace_example,
     "03_design.ipynb": design_example,
+    "04_pose_estimation.ipynb": pose_example,
 }
 
 

@@ -1,33 +1,7 @@
-"""Gradient-based design of a robot's anchor points with optax (`wrapjax.design`).
+"""The optax design loop, constraints, measures and default tasks behind `wrapjax.design`.
 
-Typical use::
-
-    import optax, wrapjax
-    from wrapjax import design
-
-    robot = wrapjax.paper_robot()
-    target = design.cone_target(45.0)                      # poses to serve, as a path
-    objective = design.closure_objective(target)           # smooth loss, robot -> scalar
-    box = design.Constraints(P_lo=(-40, -40, -5), P_hi=(40, 40, 5), h_lo=5, h_hi=35)
-    new, hist = design.optimize(robot, objective, steps=200, constraints=box)
-    design.compare(robot, new, objective, target)          # smooth and exact, before/after
-
-How the wrap state is handled
------------------------------
-Which way each cable is wrapped (and how many turns) is history, and it depends on the
-design: moving a base point moves the tangent points. The objectives therefore take a
-`Target` (a path of poses plus a *rule* for the state at its first pose: fixed directions
-`lam0` and revolution counts `n0`, wrap angle from the geometry of the current design) and
-rebuild the whole state sequence from the current design at every evaluation, inside `jit`,
-with `wrapjax.rollout`. Nothing has to be recomputed outside `jit` between steps. The state is
-gradient-free, so each step follows the gradient of the active smooth branch (see
-`wrapjax._src.design.objectives`); the non-smooth truth is measured separately by
-`closure_fraction`.
-
-Constraints are enforced by projection after every update (`Constraints.project`): base points
-are clipped into a box, heights into an interval (the link `[0, L]` by default when the robot
-has a length), the radius into an interval. Fields that are not design variables (`params`)
-are held fixed.
+The overview (typical use, how the wrap state is handled, constraints) is the docstring of
+the public module `wrapjax/design.py`.
 """
 
 from __future__ import annotations

@@ -65,6 +65,13 @@ def add_parser(sub) -> None:
         type=float,
         help="enumerate: working memory of one chunk, MiB (default 1024); chunks are cut to fit",
     )
+    p.add_argument(
+        "--cable-diameter",
+        type=float,
+        metavar="D",
+        help="cable diameter (robot length unit, > 0; overrides the file's cable_diameter): "
+        "also map 'cables_clear', the wrapping-allowed poses whose cables do not interfere",
+    )
     p.add_argument("--out", help="write slice maps to this image (e.g. map.png)")
     p.add_argument(
         "--save", metavar="FILE", help="save the map (grid, arrays, settings) to FILE (.npz)"
@@ -107,6 +114,9 @@ def run(args) -> int:
                 f"--memory-budget-mb: expected a size > 0, got {args.memory_budget_mb}"
             )
         budget = max(1, int(args.memory_budget_mb * 2**20))
+    diameter = args.cable_diameter
+    if diameter is not None and not (np.isfinite(diameter) and diameter > 0):
+        raise ValueError(f"--cable-diameter: expected a finite diameter > 0, got {diameter}")
     res = workspace(
         robot,
         grid,
@@ -118,6 +128,7 @@ def run(args) -> int:
         tension_bounds=bounds,
         progress=not (args.no_progress or args.json),
         memory_budget_bytes=budget,
+        cable_diameter=diameter,
     )
     res = res._replace(settings={**res.settings, "robot_name": name})
     summary = {"robot": name, **res.summary()}
@@ -135,6 +146,12 @@ def run(args) -> int:
             f"{res.poses} poses ({args.mode}); SO(3)-volume fractions: conventional "
             f"{f['conventional']:.4f}, wrapping-allowed {f['wrapping']:.4f}, recovered "
             f"{f['recovered']:.4f}"
+            + (
+                ""
+                if res.cables_clear is None
+                else f", cables clear {f['cables_clear']:.4f} (cable diameter "
+                f"{res.cable_diameter[0]:g})"
+            )
         )
         if args.out:
             print(f"wrote {summary['out']}")

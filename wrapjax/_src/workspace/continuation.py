@@ -72,7 +72,8 @@ def _line_chunk(robot, angles, lam, n, w, ok, *, kind, cfg, substeps, max_step_r
 
     Returns:
         (lam, n, w, valid) of shape (Lc, L, m) (the wrap state after each sample) and the
-        seven `_evaluate` outputs of shape (Lc, L).
+        eight `_evaluate` outputs of shape (Lc, L) (the cables_clear test, when `cfg` has a
+        diameter, on each sample's own kinematics: the carried wrap angles).
     """
     R = _rot(kind, angles[..., 0], angles[..., 1], angles[..., 2])
 
@@ -80,8 +81,8 @@ def _line_chunk(robot, angles, lam, n, w, ok, *, kind, cfg, substeps, max_step_r
         return rollout(robot, Rl, s, substeps=substeps, max_step_rad=max_step_rad)[1]
 
     out = jax.vmap(one)(R, WrapState(lam, n, w, ok))
-    ev = jax.vmap(jax.vmap(lambda R_, B_, u_, v_: _evaluate(robot, cfg, R_, B_, u_, v_)))
-    stats = ev(R, out.leave_point, out.direction, out.valid)
+    ev = jax.vmap(jax.vmap(lambda R_, *o: _evaluate(robot, cfg, R_, *o)))
+    stats = ev(R, out.leave_point, out.direction, out.valid, out.lam, out.wrap_angle, out.pitch)
     return (out.lam, out.n, out.wrap_angle, out.valid, *stats)
 
 
@@ -93,6 +94,8 @@ def _pad_paths(paths: np.ndarray, L: int) -> np.ndarray:
 def _continuation(
     robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress
 ):
+    """The continuation sweep; `chunk_size` poses per compiled chunk (the caller caps it by
+    the memory budget of the interference test when `cfg` has a diameter)."""
     kind = grid.kind
     dt = np.dtype(robot.P.dtype)
     ax0, ax1, ax2 = grid.axes

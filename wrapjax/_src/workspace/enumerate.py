@@ -11,6 +11,9 @@ working arrays of a chunk grow as poses x combinations. The chunk size is derive
 memory budget (`DEFAULT_MEMORY_BUDGET_BYTES`, 1 GiB, overridable) and a per-combination
 byte count calibrated against XLA's buffer assignment of the compiled chunk
 (`enumerate_plan`; tested); sizes that cannot fit are refused before anything is traced.
+With a cable diameter the cable-cable interference test runs once per pose, on the reported
+(best) combination, and its working bytes (`interference_bytes_per_pose`) are added to each
+pose's.
 """
 
 from __future__ import annotations
@@ -34,7 +37,13 @@ from wrapjax._src.statics.structure import (
     straight_structure_matrix,
 )
 from wrapjax._src.statics.tension import wrench_closure, wrench_feasible
-from wrapjax._src.workspace.evaluate import _Config, _on_link, _run_chunks
+from wrapjax._src.workspace.evaluate import (
+    _cables_clear,
+    _Config,
+    _on_link,
+    _run_chunks,
+    interference_bytes_per_pose,
+)
 from wrapjax._src.workspace.grids import OrientationGrid, _rot
 
 __all__ = [
@@ -74,9 +83,12 @@ class EnumeratePlan(NamedTuple):
     Attributes:
         combinations: branch combinations per pose, (2 n_max + 3)^m.
         bytes_per_combination: working bytes of one (pose, combination).
-        bytes_per_pose: combinations x bytes_per_combination.
+        bytes_per_pose: combinations x bytes_per_combination, plus
+            interference_bytes_per_pose.
         chunk: poses per compiled chunk (a multiple of the devices).
         budget_bytes: the memory budget the chunk was sized for.
+        interference_bytes_per_pose: working bytes of the cable-cable interference test of
+            one pose (0 without a cable diameter).
     """
 
     combinations: int
@@ -84,6 +96,7 @@ class EnumeratePlan(NamedTuple):
     bytes_per_pose: int
     chunk: int
     budget_bytes: int
+    interference_bytes_per_pose: int = 0
 
 
 def _largest_n_max(m: int) -> int:
@@ -103,6 +116,7 @@ def enumerate_plan(
     chunk_size: int | None = None,
     itemsize: int = 8,
     devices: int = 1,
+    cable_interference: bool = False,
 ) -> EnumeratePlan:
     """Chunk size of an enumerate sweep from a memory budget.
 
@@ -115,6 +129,8 @@ def enumerate_plan(
         chunk_size: optional upper bound on the poses per chunk.
         itemsize: bytes of the float dtype (8 for float64, 4 for float32).
         devices: devices the chunk is sharded over (the chunk is a multiple of it).
+        cable_interference: the sweep also tests cable-cable interference (a cable
+            diameter is given): `interference_bytes_per_pose(m, itemsize)` more per pose.
 
     Returns:
         An `EnumeratePlan`; `chunk` = min(chunk_size, poses, budget // bytes_per_pose),
@@ -147,26 +163,29 @@ def enumerate_plan(
             f"use n_max <= {best} for {m} cables (or mode='continuation')"
         )
     bpc = bytes_per_combination(m, itemsize)
-    bpp = C * bpc
+    ibp = interference_bytes_per_pose(m, itemsize) if cable_interference else 0
+    bpp = C * bpc + ibp
     per_budget = (budget // bpp) // devices * devices
     if per_budget < devices:
         raise ValueError(
             f"memory_budget_bytes: one pose's {K}^{m} = {C} branch combinations ({m} cables, "
-            f"n_max = {n_max}) need about {bpp * devices / 2**20:.2f} MiB of working memory "
+            f"n_max = {n_max}{', with the cable interference test' if ibp else ''}) need "
+            f"about {bpp * devices / 2**20:.2f} MiB of working memory "
             f"({devices} device(s)), over memory_budget_bytes = {budget}; raise "
             "memory_budget_bytes, lower n_max or use mode='continuation'"
         )
     want = max(1, min(poses, chunk_size if chunk_size is not None else poses))
     want = -(-want // devices) * devices
-    return EnumeratePlan(C, bpc, bpp, min(want, per_budget), budget)
+    return EnumeratePlan(C, bpc, bpp, min(want, per_budget), budget, ibp)
 
 
 def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
     """Best branch combination at one pose: the `_evaluate` outputs of the best one, and its
-    (lam (m,) int8, n (m,) int16)."""
+    (lam (m,) int8, n (m,) int16). cables_clear is the interference test of that combination
+    (its own leave points and wrap angles), not a search over combinations."""
     g = cable_geometries(robot, R)
     m = robot.m
-    cols, valids = [], []
+    cols, valids, kin = [], [], []
     for lam_o, n_o in options:
         lam = jnp.full((m,), lam_o, jnp.int32)
         raw = lam_o * g.phi - g.beta
@@ -174,6 +193,7 @@ def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
         out = pose_kinematics(robot, R, lam, w)
         cols.append(jnp.cross(out.leave_point, out.direction))  # (m, 3)
         valids.append(out.valid & _on_link(robot, R, out.leave_point))
+        kin.append((out.leave_point, out.wrap_angle, out.pitch))
     cols = jnp.stack(cols, axis=1)  # (m, K, 3)
     valids = jnp.stack(valids, axis=1)  # (m, K)
     ar = jnp.arange(m)
@@ -199,7 +219,13 @@ def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
     opt = jnp.asarray(np.array(options, dtype=np.int32))  # (K, 2): (lam, n) of each option
     lam_best = opt[combos[best], 0].astype(jnp.int8)
     n_best = opt[combos[best], 1].astype(jnp.int16)
-    stats = (mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas)
+    if cfg.diameter is None:
+        clear = jnp.zeros((), bool)
+    else:
+        kb = combos[best]  # (m,) option of each cable
+        Bb, wb, bb = (jnp.stack([k[j] for k in kin], axis=1)[ar, kb] for j in range(3))
+        clear = clos & _cables_clear(robot, cfg, R, Bb, opt[kb, 0], wb, bb)
+    stats = (mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas, clear)
     return (*stats, lam_best, n_best)
 
 

@@ -1,7 +1,8 @@
 """Per-pose statics of a workspace map and the chunked, optionally sharded, runner.
 
 `_evaluate` turns one pose's wrap-aware cable paths into the map's per-pose outputs (closure
-margins with wrapped and straight cables, interference, admissibility, feasibility);
+margins with wrapped and straight cables, interference with the link, admissibility,
+feasibility, and, with a cable diameter, whether the cables clear each other: `_cables_clear`);
 `_run_chunks` applies a jitted function to fixed-size chunks of poses (static shapes, the last
 chunk padded), so that a sweep of any size compiles once and runs in bounded memory.
 """
@@ -16,6 +17,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from wrapjax._src.robot import Robot
+from wrapjax._src.statics.interference import DEFAULT_CROSS_SAMPLES, _interference_pose
 from wrapjax._src.statics.structure import (
     LinkWeight,
     external_torque,
@@ -30,10 +32,45 @@ class _Config(NamedTuple):
     rank_tol: float
     bounds: tuple | None  # (t_min (m,), t_max (m,)) as tuples
     weight: tuple  # (mass, com (3,), gravity (3,)) as floats
+    diameter: tuple | None = None  # (m,) cable diameters as floats; None: no cables_clear
 
 
-def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid):
-    """Per-pose statics: (margin_w, closure_w, margin_c, closure_c, free, admissible, feas)."""
+def interference_bytes_per_pose(m: int, itemsize: int = 8, samples: int = DEFAULT_CROSS_SAMPLES):
+    """Working bytes of the cable-cable interference test at one pose (`_cables_clear`).
+
+    Calibrated against XLA's buffer assignment (`compiled.memory_analysis()`: temporaries and
+    outputs) of the batched test on CPU: per pose, itemsize x m^2 x (147, 203, 571, 1067) for
+    K = 8, 16, 64, 128 helix samples at m = 4 (the (m, m, K, 3) sample distances dominate;
+    a little less per pair for larger m; float32 half of float64). The estimate,
+    itemsize x m^2 x (100 + 8 K), is 5-12 % above those.
+    """
+    return int(itemsize) * m * m * (100 + 8 * int(samples))
+
+
+def _cables_clear(robot: Robot, cfg: _Config, R, B, lam, w, b):
+    """() bool: no two cables of the pose interfere and no helix overlaps itself (with the
+    diameters `cfg.diameter`; False when none is set). B (m, 3) leave points (world), lam
+    (m,), w (m,) wrap angles, rad, b (m,) pitches: the pose's own kinematics."""
+    if cfg.diameter is None:
+        return jnp.zeros((), bool)
+    dt = B.dtype
+    res = _interference_pose(
+        (robot.a, robot.P, robot.rA, robot.h),
+        B,
+        lam,
+        w,
+        b,
+        R,
+        jnp.asarray(cfg.diameter, dt),
+        DEFAULT_CROSS_SAMPLES,
+    )
+    return res.clear
+
+
+def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid, lam=None, w=None, b=None):
+    """Per-pose statics: (margin_w, closure_w, margin_c, closure_c, free, admissible, feas,
+    cables_clear); cables_clear = closure_w AND `_cables_clear` (needs lam, w, b when
+    `cfg.diameter` is set; False otherwise)."""
     W = jnp.cross(B, u).T
     cw = wrench_closure(W, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol)
     Wc = straight_structure_matrix(robot, R)
@@ -47,7 +84,9 @@ def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid):
         feas = wrench_feasible(W, w_ext, cfg.bounds[0], cfg.bounds[1]).feasible & adm
     mw = jnp.where(adm, cw.margin, 0.0)
     mc = jnp.where(free, cc.margin, 0.0)
-    return mw, cw.closure & adm, mc, cc.closure & free, free, adm, feas
+    wrapping = cw.closure & adm
+    clear = wrapping & _cables_clear(robot, cfg, R, B, lam, w, b)
+    return mw, wrapping, mc, cc.closure & free, free, adm, feas, clear
 
 
 def _on_link(robot: Robot, R, B):

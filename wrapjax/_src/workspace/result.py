@@ -13,7 +13,9 @@ from wrapjax._src.workspace.grids import OrientationGrid, _check_grid
 __all__ = ["WorkspaceResult", "load_workspace"]
 
 _FORMAT = "wrapjax.workspace"
-_VERSION = 1
+# Version 2 adds the optional `cables_clear` map; files without it are still written as
+# version 1 (readable by every release).
+_VERSION = 2
 # Per-pose maps: name -> (dtype kind, trailing shape is (m,)).
 _MAPS = {
     "conventional": ("b", False),
@@ -44,15 +46,20 @@ class WorkspaceResult(NamedTuple):
         interference_free: bool, no straight cable cuts the link.
         feasible: bool wrench-feasible (wrap-aware, admissible) under the tension bounds and
             the link weight, or None when no bounds were given.
-        fractions: SO(3)-volume fractions {"conventional", "wrapping", "recovered"} (grid
-            points weighted by the Haar density: cos(pitch) or sin(tilt); plain counts when
-            all weights vanish).
+        fractions: SO(3)-volume fractions {"conventional", "wrapping", "recovered"}, and
+            "cables_clear" when that map is computed (grid points weighted by the Haar
+            density: cos(pitch) or sin(tilt); plain counts when all weights vanish).
         count_fractions: the same as fractions of grid points.
         lam: int8 (N0, N1, N2, m) wrap direction of each cable at each pose: the carried
             state (continuation) or the best branch (enumerate).
         n: int16 (N0, N1, N2, m) revolution count, likewise.
         settings: JSON-friendly dict of how the map was made (mode, robot, state0 or n_max,
-            step sizes, tolerances, tension bounds, weight, dtype), or None.
+            step sizes, tolerances, tension bounds, weight, dtype, cable_diameter (m,) when
+            given), or None.
+        cables_clear: bool, wrapping AND no two cables interfere AND no wrapped cable's
+            helix overlaps itself (`wrapjax.cable_interference` with the diameters
+            `settings["cable_diameter"]`, on the wrap state of `lam`, `n` at the pose), or
+            None when no cable diameter was given.
     """
 
     grid: OrientationGrid
@@ -70,16 +77,27 @@ class WorkspaceResult(NamedTuple):
     lam: np.ndarray
     n: np.ndarray
     settings: dict | None = None
+    cables_clear: np.ndarray | None = None
 
     @property
     def poses(self) -> int:
         """Number of grid poses."""
         return self.grid.size
 
+    @property
+    def cable_diameter(self) -> list | None:
+        """The (m,) cable diameters the `cables_clear` map was made with, or None."""
+        if self.cables_clear is None or not self.settings:
+            return None
+        return self.settings.get("cable_diameter")
+
     def summary(self) -> dict:
-        """JSON-friendly summary: poses, the three volume fractions, count fractions, grid."""
+        """JSON-friendly summary: poses, the volume fractions ("cables_clear" None when not
+        computed), count fractions, grid, and "cable_diameter" ((m,) list, or None)."""
         d: dict[str, Any] = {"poses": self.poses, **self.fractions}
+        d.setdefault("cables_clear", None)
         d["count_fractions"] = dict(self.count_fractions)
+        d["cable_diameter"] = self.cable_diameter
         if self.feasible is not None:
             d["feasible"] = float(np.mean(self.feasible))
         d["mode"] = self.mode
@@ -91,8 +109,9 @@ class WorkspaceResult(NamedTuple):
         `wrapjax.load_workspace`.
 
         The file holds the grid (kind, the three axes in deg), the mode, every per-pose array
-        of this result with its dtype, `feasible` when computed, the fractions and the
-        settings (JSON text), and a format tag and version.
+        of this result with its dtype, `feasible` and `cables_clear` when computed, the
+        fractions and the settings (JSON text), and a format tag and version (2 with
+        `cables_clear`, else 1).
 
         Args:
             path: the file; ".npz" is appended when the name does not end with it.
@@ -106,7 +125,7 @@ class WorkspaceResult(NamedTuple):
         path.parent.mkdir(parents=True, exist_ok=True)
         d: dict[str, Any] = {
             "format": np.array(_FORMAT),
-            "version": np.array(_VERSION),
+            "version": np.array(_VERSION if self.cables_clear is not None else 1),
             "grid_kind": np.array(self.grid.kind),
             "mode": np.array(self.mode),
             "fractions_json": np.array(json.dumps(self.fractions)),
@@ -119,6 +138,8 @@ class WorkspaceResult(NamedTuple):
             d[name] = np.asarray(getattr(self, name))
         if self.feasible is not None:
             d["feasible"] = np.asarray(self.feasible, bool)
+        if self.cables_clear is not None:
+            d["cables_clear"] = np.asarray(self.cables_clear, bool)
         with open(path, "wb") as f:
             np.savez_compressed(f, **d)
         return path
@@ -193,6 +214,14 @@ def load_workspace(path: str | Path) -> WorkspaceResult:
                     f"{path}: 'feasible' has shape {feasible.shape} and dtype {feasible.dtype},"
                     f" expected {grid.shape} bool"
                 )
+        cables_clear = None
+        if "cables_clear" in z.files:
+            cables_clear = z["cables_clear"]
+            if cables_clear.shape != grid.shape or cables_clear.dtype != bool:
+                raise ValueError(
+                    f"{path}: 'cables_clear' has shape {cables_clear.shape} and dtype "
+                    f"{cables_clear.dtype}, expected {grid.shape} bool"
+                )
         texts = {}
         for key in ("fractions_json", "count_fractions_json", "settings_json"):
             try:
@@ -206,5 +235,6 @@ def load_workspace(path: str | Path) -> WorkspaceResult:
         fractions=texts["fractions_json"],
         count_fractions=texts["count_fractions_json"],
         settings=texts["settings_json"],
+        cables_clear=cables_clear,
         **arrays,
     )

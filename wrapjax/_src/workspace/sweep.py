@@ -6,7 +6,10 @@ For every pose of an orientation grid, `workspace` decides
   straight-cable structure matrix is in wrench closure;
 * wrapping-allowed: the wrap-aware cable paths are admissible (inside the model: rollout /
   pose `valid` flags) AND their structure matrix is in wrench closure;
-* recovered: wrapping-allowed and not conventional (the paper's headline region).
+* recovered: wrapping-allowed and not conventional (the paper's headline region);
+* cables_clear (with a cable diameter: `Robot.cable_diameter` or `cable_diameter=`):
+  wrapping-allowed and no two cables interfere and no helix overlaps itself
+  (`wrapjax.cable_interference`), for the wrap state the map reports at that pose.
 
 The wrap state is history (model.md sections 3 and 5), so a map must say which state it
 assumes. Two modes:
@@ -33,12 +36,14 @@ is sharded across them (`jax.sharding`). The modules: `grids.py` (grids), `evalu
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.robot import Robot
 from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD
 from wrapjax._src.state import WrapState
+from wrapjax._src.statics.interference import _diameter
 from wrapjax._src.statics.structure import LinkWeight, external_torque
 from wrapjax._src.statics.tension import check_tension_bounds
 from wrapjax._src.workspace import enumerate as _enum
@@ -49,7 +54,7 @@ from wrapjax._src.workspace.enumerate import (
     branch_options,
     enumerate_plan,
 )
-from wrapjax._src.workspace.evaluate import _Config, _mesh
+from wrapjax._src.workspace.evaluate import _Config, _mesh, interference_bytes_per_pose
 from wrapjax._src.workspace.grids import (
     OrientationGrid,
     _check_grid,
@@ -91,6 +96,7 @@ def workspace(
     shard: bool | None = None,
     progress: bool = True,
     memory_budget_bytes: int | None = None,
+    cable_diameter=None,
 ) -> WorkspaceResult:
     """Conventional, wrapping-allowed and recovered workspace over an orientation grid.
 
@@ -116,7 +122,17 @@ def workspace(
         progress: show a tqdm progress bar.
         memory_budget_bytes: enumerate mode: working memory allowed for one chunk, bytes
             (default `DEFAULT_MEMORY_BUDGET_BYTES`, 1 GiB); the chunk holds at most
-            budget / (combinations x bytes per combination) poses (`enumerate_plan`).
+            budget / (combinations x bytes per combination) poses (`enumerate_plan`). With a
+            cable diameter, in both modes, the interference test's working memory
+            (`interference_bytes_per_pose`, about 75 kB a pose for 4 cables in float64) is
+            counted too: in continuation mode a chunk holds at most budget / that many poses.
+        cable_diameter: () or (m,) diameters of the cables, robot length unit, finite and
+            > 0 (default: `robot.cable_diameter`). When given (here or on the robot) the
+            result's `cables_clear` map and `fractions["cables_clear"]` are computed: the
+            wrapping-allowed poses whose cables do not interfere (see
+            `wrapjax.cable_interference`), tested on the wrap state reported at the pose (the
+            carried state in continuation mode, the best branch in enumerate mode); without
+            one `cables_clear` is None and nothing else changes.
 
     Returns:
         A `WorkspaceResult` of (N0, N1, N2) maps.
@@ -163,11 +179,20 @@ def workspace(
         tuple(np.asarray(weight.com, float).tolist()),
         tuple(np.asarray(weight.gravity, float).tolist()),
     )
-    cfg = _Config(float(margin_tol), float(rank_tol), bounds, wt)
+    diam = None
+    if cable_diameter is not None or robot.cable_diameter is not None:
+        src = robot.cable_diameter if cable_diameter is None else cable_diameter
+        if isinstance(src, jax.core.Tracer):
+            raise TypeError("cable_diameter: expected concrete numbers, got a traced value")
+        _diameter(robot, src, m, robot.P.dtype)  # checks shape and values, naming the cable
+        d = np.broadcast_to(np.asarray(src, np.float64), (m,))
+        diam = tuple(float(x) for x in d)
+    cfg = _Config(float(margin_tol), float(rank_tol), bounds, wt, diam)
     mesh = _mesh(shard)
     ndev = 1 if mesh is None else mesh.size
     dt = robot.P.dtype
     settings = _settings(robot, mode, cfg, dt)
+    budget = DEFAULT_MEMORY_BUDGET_BYTES if memory_budget_bytes is None else memory_budget_bytes
 
     if mode == "enumerate":
         # Sized (and refused where it cannot fit) before anything is traced.
@@ -179,6 +204,7 @@ def workspace(
             chunk_size=chunk_size,
             itemsize=np.dtype(dt).itemsize,
             devices=ndev,
+            cable_interference=diam is not None,
         )
         res = _enum._enumerate(robot, grid, cfg, branch_options(n_max), plan, mesh, progress)
         settings["n_max"] = n_max
@@ -193,16 +219,33 @@ def workspace(
                 raise ValueError(
                     f"state0.{name}: expected shape ({m},), got {np.shape(getattr(state0, name))}"
                 )
+        chunk = chunk_size
+        if diam is not None:
+            ibp = interference_bytes_per_pose(m, np.dtype(dt).itemsize)
+            if int(budget) < ibp * ndev:
+                raise ValueError(
+                    f"memory_budget_bytes: the cable interference test of one pose ({m} "
+                    f"cables) needs about {ibp * ndev / 2**20:.2f} MiB of working memory "
+                    f"({ndev} device(s)), over memory_budget_bytes = {budget}"
+                )
+            chunk = min(chunk_size, int(budget) // ibp)
+            settings["memory_budget_bytes"] = int(budget)
         res = _continuation(
-            robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress
+            robot, grid, cfg, state0, chunk, max_substep_deg, max_step_rad, mesh, progress
         )
         settings["state0"] = {f: np.asarray(getattr(state0, f)).tolist() for f in WrapState._fields}
         settings["max_substep_deg"] = float(max_substep_deg)
         settings["max_step_rad"] = float(max_step_rad)
-    mw, cw, mc, ccl, free, adm, feas, lam_map, n_map = res
+    mw, cw, mc, ccl, free, adm, feas, clear, lam_map, n_map = res
     conventional = ccl.astype(bool)
     wrapping = cw.astype(bool)
     recovered = wrapping & ~conventional
+    regions = [("conventional", conventional), ("wrapping", wrapping), ("recovered", recovered)]
+    cables_clear = None
+    if diam is not None:
+        cables_clear = clear.astype(bool) & wrapping
+        regions.append(("cables_clear", cables_clear))
+        settings["cable_diameter"] = list(diam)
     wts = _haar_weights(grid)
     tot = wts.sum()
 
@@ -211,22 +254,8 @@ def workspace(
 
     counts = np.ones(grid.shape)
     wv = wts if tot > 0 else counts
-    fractions = {
-        k: frac(v, wv)
-        for k, v in (
-            ("conventional", conventional),
-            ("wrapping", wrapping),
-            ("recovered", recovered),
-        )
-    }
-    cf = {
-        k: frac(v, counts)
-        for k, v in (
-            ("conventional", conventional),
-            ("wrapping", wrapping),
-            ("recovered", recovered),
-        )
-    }
+    fractions = {k: frac(v, wv) for k, v in regions}
+    cf = {k: frac(v, counts) for k, v in regions}
     return WorkspaceResult(
         grid,
         mode,
@@ -243,6 +272,7 @@ def workspace(
         lam_map,
         n_map,
         settings,
+        cables_clear,
     )
 
 

@@ -1,5 +1,6 @@
-"""Workspace slice maps: closure-margin heat maps with the conventional boundary and the
-recovered region marked (matplotlib, Agg backend).
+"""Workspace slice maps: closure-margin heat maps with the conventional boundary, the
+recovered region and, when the map has one, the cable-interference region marked
+(matplotlib, Agg backend).
 
 Each grid pose is one cell centred on its grid value (cell edges at the midpoints between
 grid values, the end cells extended by half the neighbouring step, a lone value given
@@ -21,6 +22,10 @@ __all__ = ["plot_workspace_slices", "workspace_figure"]
 NOT_IN_CLOSURE_COLOR = "#d0d0d0"
 #: Half width of the cell of an axis with a single value, deg.
 LONE_HALF_WIDTH_DEG = 0.5
+#: Colour of the hatching of "wrapping allowed, but the cables interfere".
+INTERFERE_COLOR = "#d62728"
+#: Legend label of that region.
+INTERFERE_LABEL = "wrapping allowed, cables interfere"
 
 
 def _cell_edges(v: np.ndarray) -> np.ndarray:
@@ -73,6 +78,9 @@ def workspace_figure(result: Any, *, max_slices: int = 4):
         margin = np.ma.masked_array(np.asarray(result.margin[:, :, k], float).T, mask=~closed)
         conv = np.asarray(result.conventional[:, :, k], float).T
         rec = np.asarray(result.recovered[:, :, k], float).T
+        clash = None
+        if getattr(result, "cables_clear", None) is not None:
+            clash = (closed & ~np.asarray(result.cables_clear[:, :, k], bool).T).astype(float)
         mesh = ax.pcolormesh(e0, e1, margin, cmap=cmap, norm=norm, shading="flat")
         if len(ax0) > 1 and len(ax1) > 1:
             X, Y = np.meshgrid(ax0, ax1)
@@ -80,6 +88,10 @@ def workspace_figure(result: Any, *, max_slices: int = 4):
                 ax.contour(X, Y, conv, levels=[0.5], colors="k", linewidths=1.5)
             if rec.max() > 0:
                 ax.contourf(X, Y, rec, levels=[0.5, 1.5], colors="none", hatches=["//"])
+            if clash is not None and clash.max() > 0:
+                with plt.rc_context({"hatch.color": INTERFERE_COLOR}):
+                    ax.contourf(X, Y, clash, levels=[0.5, 1.5], colors="none", hatches=["xx"])
+                ax.contour(X, Y, clash, levels=[0.5], colors=INTERFERE_COLOR, linewidths=1.0)
         ax.set_xlim(e0[0], e0[-1])
         ax.set_ylim(e1[0], e1[-1])
         ax.set_xlabel(f"{g.names[0]} (deg)")
@@ -91,12 +103,22 @@ def workspace_figure(result: Any, *, max_slices: int = 4):
         Patch(facecolor="white", edgecolor="0.4", hatch="//", label="recovered"),
         Line2D([], [], color="k", lw=1.5, label="conventional boundary"),
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=9, frameon=False)
     f = result.fractions
+    extra = ""
+    if getattr(result, "cables_clear", None) is not None:
+        handles.append(
+            Patch(facecolor="white", edgecolor=INTERFERE_COLOR, hatch="xx", label=INTERFERE_LABEL)
+        )
+        d = result.cable_diameter
+        dtxt = f"{d[0]:g}" if d and len(set(d)) == 1 else "per cable"
+        extra = f", cables clear {f['cables_clear']:.3f} (cable diameter {dtxt})"
+    fig.legend(
+        handles=handles, loc="outside lower center", ncols=len(handles), fontsize=9, frameon=False
+    )
     fig.suptitle(
         f"{result.mode} mode: SO(3)-volume fractions\n"
         f"conventional {f['conventional']:.3f}, wrapping {f['wrapping']:.3f}, "
-        f"recovered {f['recovered']:.3f}",
+        f"recovered {f['recovered']:.3f}{extra}",
         fontsize=10,
     )
     return fig
@@ -108,8 +130,10 @@ def plot_workspace_slices(result: Any, path: str | Path, *, max_slices: int = 4)
     One panel per shown value of the third grid axis (at most `max_slices`, evenly picked
     with both ends, and 0 whenever the grid has it). Each panel shows the margin (colour, one
     cell per pose centred on its grid value), the poses not in closure (grey), the
-    conventional workspace's boundary (black contour) and the recovered region (hatched:
-    wrapping-allowed, not conventional); a legend names the marks.
+    conventional workspace's boundary (black contour), the recovered region (hatched:
+    wrapping-allowed, not conventional) and, for a map with `cables_clear`, the poses where
+    wrapping is allowed but the cables interfere (red cross-hatching inside a red contour);
+    a legend names the marks.
 
     Args:
         result: a `WorkspaceResult`.

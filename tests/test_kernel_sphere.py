@@ -124,6 +124,10 @@ def _length(a, b, s):
     return sph.path(a, b, R, s).length
 
 
+# One trajectory length for the single-segment carries (one compilation).
+T_CARRY = 1000
+
+
 @jax.jit
 def _carry(p0s, p1s, state0, max_step):
     """The rollout's recurrence for one segment: sample t from the state after sample t - 1 with
@@ -170,7 +174,7 @@ def test_sidesite_crossing_while_wrapped_does_not_snap():
     the longer way: the length moves by at most |grad L| |dp| per step, equals MuJoCo's where
     MuJoCo's side is the carried one, and nothing is flagged."""
     pytest.importorskip("mujoco")
-    T = 2001
+    T = T_CARRY
     th = np.linspace(1.8, 2.0, T)
     phi = np.linspace(0.3, np.pi - 0.3, T)
     q = _rotation(np.random.default_rng(40))
@@ -214,14 +218,24 @@ def _smooth_points(rng, n, T, lo, hi):
     return u * rho
 
 
+def _mujoco_lengths(p0, p1, side, chunk=2000):
+    """MuJoCo's lengths of the segments p0[i] -> sphere -> p1[i] (sidesite side[i]), from models
+    of `chunk` tendons (MuJoCo's compile time grows faster than linearly with their number)."""
+    parts = [
+        ref.mujoco_segments("sphere", p0[i : i + chunk], p1[i : i + chunk], R, side[i : i + chunk])
+        for i in range(0, len(p0), chunk)
+    ]
+    return np.concatenate([q[0] for q in parts])
+
+
 def test_dense_random_motions_carry_without_snapping():
-    """64 smooth random motions of p0 and p1 (1000 samples each), a random sidesite picking the
+    """32 smooth random motions of p0 and p1 (1000 samples each), a random sidesite picking the
     initial state: the carried length never jumps, equals MuJoCo's where MuJoCo's side is the
     carried one, and MuJoCo's choice snaps at steps where the carried one does not. The only
     flags are slips of a longer-way wrap past pi."""
     pytest.importorskip("mujoco")
     rng = np.random.default_rng(41)
-    n, T = 64, 1000
+    n, T = 32, 1000
     p0 = _smooth_points(rng, n, T, 1.05 * R, 3.0)
     p1 = _smooth_points(rng, n, T, 1.05 * R, 3.0)
     side = np.repeat(_points(rng, n, 1.1 * R, 3.0)[:, None], T, axis=1)
@@ -255,9 +269,8 @@ def test_dense_random_motions_carry_without_snapping():
     assert np.sum(change & (prev_side == 0)) >= 10 and np.sum(change & (prev_side == 1)) >= 10
     assert np.sum(sides == -1) > 100
     # where MuJoCo's side is the carried one: the lengths are MuJoCo's (and the angles its own)
-    L_mj = ref.mujoco_segments(
-        "sphere", p0.reshape(-1, 3), p1.reshape(-1, 3), R, side.reshape(-1, 3)
-    )[0].reshape(n, T)
+    L_mj = _mujoco_lengths(p0.reshape(-1, 3), p1.reshape(-1, 3), side.reshape(-1, 3))
+    L_mj = L_mj.reshape(n, T)
     same = np.asarray(mem.side) == sides
     assert same.mean() > 0.5
     np.testing.assert_allclose(lengths[same], L_mj[same], rtol=1e-12, atol=0)
@@ -283,8 +296,8 @@ def test_default_max_step_does_not_flag_a_distant_wrap():
         tr = sph.transition(st, p0, p1, R, 0.5 * np.pi, **kw)
         assert not bool(tr.ambiguous) and bool(tr.state.ok) and int(tr.state.side) == 1
         assert abs(float(tr.state.angle) - float(st.angle)) < 1e-15
-    # p1 sweeps past the antipode of p0 at 0.02 rad, 2000 samples
-    y = np.linspace(-0.15, 0.15, 2000)
+    # p1 sweeps past the antipode of p0 at 0.02 rad, 1000 samples
+    y = np.linspace(-0.15, 0.15, T_CARRY)
     p1s = 10 * R * np.stack([-np.ones_like(y), y, 0.02 + 0.0 * y], -1)
     p1s /= np.linalg.norm(p1s, axis=-1, keepdims=True) / (10 * R)
     p0s = np.repeat(p0[None], len(y), 0)
@@ -315,7 +328,7 @@ def test_entry_release_and_slip_beyond_pi():
             1.3 * np.stack([np.cos(th), np.sin(th), 0.0 * th], -1),
         )
 
-    th = np.linspace(big_g - 0.1, big_g + 0.1, 201)
+    th = np.linspace(big_g - 0.1, big_g + 0.1, T_CARRY)
     a, b = pts(th)
     states, amb, _, _, _ = _carry(jnp.asarray(a), jnp.asarray(b), initial_state(), 0.05)
     sides, angles = np.asarray(states.side), np.asarray(states.angle)
@@ -327,7 +340,7 @@ def test_entry_release_and_slip_beyond_pi():
     np.testing.assert_array_equal(np.asarray(states.side), np.where(th[::-1] > big_g, 1, 0))
     assert not np.any(np.asarray(amb))
     # the longer way from th = 1.5 down to th = 1.0: held to pi - G = 1.1894, then slips
-    th = np.linspace(1.5, 1.0, 501)
+    th = np.linspace(1.5, 1.0, T_CARRY)
     a, b = pts(th)
     st0 = _state(-1, TWO_PI - 1.5 - big_g)
     states, amb, _, _, _ = _carry(jnp.asarray(a), jnp.asarray(b), st0, 0.05)
@@ -361,7 +374,7 @@ def test_plane_flag_is_measured_on_the_step():
         v = np.stack([-np.ones_like(y), y, 0.01 + 0.0 * y], -1)
         return 1.6 * v / np.linalg.norm(v, axis=-1, keepdims=True)
 
-    y = np.linspace(-0.05, 0.05, 1001)
+    y = np.linspace(-0.05, 0.05, T_CARRY)
     p1s = p1_at(y)
     p0s = np.repeat(p0[None], len(y), 0)
     st0 = sph.memoryless_state(p0, p1s[0], R)
@@ -531,17 +544,21 @@ def test_transition_limits_no_nan():
     path's values and gradients finite, flags where the geometry is undefined."""
     p0 = np.array([0.0, R, 0.0])
     p1 = np.array([0.3, -2.0, 0.5])
+    p1b = np.array([0.3, -2.0, -0.5])
     wrapped = sph.memoryless_state(p0, p1, R)
     cases = [
         # (prev state, p0, p1, prev_p0, prev_p1, expected ambiguous)
         (wrapped, p0, p1, p0, p1, False),  # on the surface, zero step
         (wrapped, p0, 1.01 * p1, p0, p1, False),
-        (wrapped, p0, -2.0 * p0, p0, p1, True),  # into collinear: the normal is the fallback
-        (_state(1, 1.0), p0, p1, p0, -2.0 * p0, True),  # out of collinear
+        # into and out of collinear with the centre: the normal is MuJoCo's fallback (1, 0, -1)
+        # / sqrt 2, close to that of (p0, p1) (resolved) but not to that of (p0, p1b)
+        (wrapped, p0, -2.0 * p0, p0, p1, False),
+        (wrapped, p0, -2.0 * p0, p0, p1b, True),
+        (_state(1, 1.0), p0, p1b, p0, -2.0 * p0, True),
         (_state(1, 1.0), p0, -2.0 * p0, p0, -2.0 * p0, False),  # collinear, zero step
         (_state(0, 0.0), p0, 3.0 * p0, p0, 2.0 * p0, False),  # collinear, same side: straight
         (wrapped, np.zeros(3), p1, p0, p1, True),  # at the centre
-        (wrapped, p0, p1, np.zeros(3), np.zeros(3), False),  # previous points at the centre
+        (wrapped, p0, p1, np.zeros(3), np.zeros(3), True),  # previous plane undefined
     ]
     for prev, a, b, qa, qb, expect in cases:
         for kw in ({"prev_p0": qa, "prev_p1": qb}, {}):

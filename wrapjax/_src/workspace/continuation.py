@@ -63,12 +63,13 @@ def _substeps(paths: np.ndarray, max_substep_deg: float) -> int:
 
 
 @functools.partial(jax.jit, static_argnames=("kind", "cfg", "substeps", "max_step_rad"))
-def _line_chunk(robot, angles, lam, n, w, ok, *, kind, cfg, substeps, max_step_rad):
+def _line_chunk(robot, angles, lam, n, w, ok, diam=None, *, kind, cfg, substeps, max_step_rad):
     """Rollouts of a chunk of lines and the statics at every sample.
 
     Args:
         angles: (Lc, L, 3) grid angles along each line, deg.
         lam, n, w, ok: (Lc, m) wrap state of each line at its first sample.
+        diam: (m,) cable diameters (used when `cfg.interference`).
 
     Returns:
         (lam, n, w, valid) of shape (Lc, L, m) (the wrap state after each sample) and the
@@ -81,7 +82,7 @@ def _line_chunk(robot, angles, lam, n, w, ok, *, kind, cfg, substeps, max_step_r
         return rollout(robot, Rl, s, substeps=substeps, max_step_rad=max_step_rad)[1]
 
     out = jax.vmap(one)(R, WrapState(lam, n, w, ok))
-    ev = jax.vmap(jax.vmap(lambda R_, *o: _evaluate(robot, cfg, R_, *o)))
+    ev = jax.vmap(jax.vmap(lambda R_, *o: _evaluate(robot, cfg, R_, *o, diam=diam)))
     stats = ev(R, out.leave_point, out.direction, out.valid, out.lam, out.wrap_angle, out.pitch)
     return (out.lam, out.n, out.wrap_angle, out.valid, *stats)
 
@@ -92,10 +93,11 @@ def _pad_paths(paths: np.ndarray, L: int) -> np.ndarray:
 
 
 def _continuation(
-    robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress
+    robot, grid, cfg, state0, chunk_size, max_substep_deg, max_step_rad, mesh, progress, diam=None
 ):
     """The continuation sweep; `chunk_size` poses per compiled chunk (the caller caps it by
-    the memory budget of the interference test when `cfg` has a diameter)."""
+    the memory budget of the interference test when `cfg.interference`); diam (m,) the
+    cable diameters."""
     kind = grid.kind
     dt = np.dtype(robot.P.dtype)
     ax0, ax1, ax2 = grid.axes
@@ -118,7 +120,13 @@ def _continuation(
 
         def fn(*xs):
             out = _line_chunk(
-                robot, *xs, kind=kind, cfg=cfg, substeps=substeps, max_step_rad=max_step_rad
+                robot,
+                *xs,
+                diam=diam,
+                kind=kind,
+                cfg=cfg,
+                substeps=substeps,
+                max_step_rad=max_step_rad,
             )
             if desc != "C":
                 return out

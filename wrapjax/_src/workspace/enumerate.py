@@ -179,7 +179,7 @@ def enumerate_plan(
     return EnumeratePlan(C, bpc, bpp, min(want, per_budget), budget, ibp)
 
 
-def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
+def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos, diam=None):
     """Best branch combination at one pose: the `_evaluate` outputs of the best one, and its
     (lam (m,) int8, n (m,) int16). cables_clear is the interference test of that combination
     (its own leave points and wrap angles), not a search over combinations."""
@@ -219,25 +219,26 @@ def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos):
     opt = jnp.asarray(np.array(options, dtype=np.int32))  # (K, 2): (lam, n) of each option
     lam_best = opt[combos[best], 0].astype(jnp.int8)
     n_best = opt[combos[best], 1].astype(jnp.int16)
-    if cfg.diameter is None:
+    if not cfg.interference:
         clear = jnp.zeros((), bool)
     else:
         kb = combos[best]  # (m,) option of each cable
         Bb, wb, bb = (jnp.stack([k[j] for k in kin], axis=1)[ar, kb] for j in range(3))
-        clear = clos & _cables_clear(robot, cfg, R, Bb, opt[kb, 0], wb, bb)
+        clear = clos & _cables_clear(robot, cfg, R, Bb, opt[kb, 0], wb, bb, diam)
     stats = (mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas, clear)
     return (*stats, lam_best, n_best)
 
 
 @functools.partial(jax.jit, static_argnames=("kind", "cfg", "options", "N1", "N2"))
-def _enum_chunk(robot, axes, idx, *, kind, cfg, options, N1, N2):
-    """Enumeration on a chunk of flat pose indices (C,)."""
+def _enum_chunk(robot, axes, idx, diam=None, *, kind, cfg, options, N1, N2):
+    """Enumeration on a chunk of flat pose indices (C,); diam (m,) the cable diameters (used
+    when `cfg.interference`)."""
     combos = jnp.asarray(
         np.array(list(itertools.product(range(len(options)), repeat=robot.m))), jnp.int32
     )
     i0, i1, i2 = idx // (N1 * N2), (idx // N2) % N1, idx % N2
     R = _rot(kind, axes[0][i0], axes[1][i1], axes[2][i2])
-    return jax.vmap(lambda Rp: _enumerate_pose(robot, cfg, Rp, options, combos))(R)
+    return jax.vmap(lambda Rp: _enumerate_pose(robot, cfg, Rp, options, combos, diam))(R)
 
 
 def _enumerate(
@@ -248,6 +249,7 @@ def _enumerate(
     plan: EnumeratePlan,
     mesh,
     progress: bool,
+    diam=None,
 ):
     """Runs the enumerate sweep in `plan.chunk`-pose chunks; outputs of grid shape."""
     dt = robot.P.dtype
@@ -255,7 +257,9 @@ def _enumerate(
     axes = tuple(jnp.asarray(a, dt) for a in grid.axes)
 
     def fn(idx):
-        return _enum_chunk(robot, axes, idx, kind=grid.kind, cfg=cfg, options=options, N1=N1, N2=N2)
+        return _enum_chunk(
+            robot, axes, idx, diam, kind=grid.kind, cfg=cfg, options=options, N1=N1, N2=N2
+        )
 
     idx = np.arange(grid.size, dtype=np.int64)
     res = _run_chunks(fn, (idx,), grid.size, plan.chunk, mesh, progress, "workspace")

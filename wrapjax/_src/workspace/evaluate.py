@@ -32,7 +32,9 @@ class _Config(NamedTuple):
     rank_tol: float
     bounds: tuple | None  # (t_min (m,), t_max (m,)) as tuples
     weight: tuple  # (mass, com (3,), gravity (3,)) as floats
-    diameter: tuple | None = None  # (m,) cable diameters as floats; None: no cables_clear
+    # Test cable-cable interference (the diameters are a traced argument, so a new diameter
+    # does not recompile).
+    interference: bool = False
 
 
 def interference_bytes_per_pose(m: int, itemsize: int = 8, samples: int = DEFAULT_CROSS_SAMPLES):
@@ -47,11 +49,11 @@ def interference_bytes_per_pose(m: int, itemsize: int = 8, samples: int = DEFAUL
     return int(itemsize) * m * m * (100 + 8 * int(samples))
 
 
-def _cables_clear(robot: Robot, cfg: _Config, R, B, lam, w, b):
-    """() bool: no two cables of the pose interfere and no helix overlaps itself (with the
-    diameters `cfg.diameter`; False when none is set). B (m, 3) leave points (world), lam
-    (m,), w (m,) wrap angles, rad, b (m,) pitches: the pose's own kinematics."""
-    if cfg.diameter is None:
+def _cables_clear(robot: Robot, cfg: _Config, R, B, lam, w, b, diam):
+    """() bool: no two cables of the pose interfere and no helix overlaps itself, for the
+    cable diameters diam (m,) (False when `cfg.interference` is off). B (m, 3) leave points
+    (world), lam (m,), w (m,) wrap angles, rad, b (m,) pitches: the pose's own kinematics."""
+    if not cfg.interference:
         return jnp.zeros((), bool)
     dt = B.dtype
     res = _interference_pose(
@@ -61,16 +63,16 @@ def _cables_clear(robot: Robot, cfg: _Config, R, B, lam, w, b):
         w,
         b,
         R,
-        jnp.asarray(cfg.diameter, dt),
+        jnp.asarray(diam, dt),
         DEFAULT_CROSS_SAMPLES,
     )
     return res.clear
 
 
-def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid, lam=None, w=None, b=None):
+def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid, lam=None, w=None, b=None, diam=None):
     """Per-pose statics: (margin_w, closure_w, margin_c, closure_c, free, admissible, feas,
-    cables_clear); cables_clear = closure_w AND `_cables_clear` (needs lam, w, b when
-    `cfg.diameter` is set; False otherwise)."""
+    cables_clear); cables_clear = closure_w AND `_cables_clear` (needs lam, w, b and the
+    diameters diam (m,) when `cfg.interference` is on; False otherwise)."""
     W = jnp.cross(B, u).T
     cw = wrench_closure(W, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol)
     Wc = straight_structure_matrix(robot, R)
@@ -85,7 +87,7 @@ def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid, lam=None, w=None, b=No
     mw = jnp.where(adm, cw.margin, 0.0)
     mc = jnp.where(free, cc.margin, 0.0)
     wrapping = cw.closure & adm
-    clear = wrapping & _cables_clear(robot, cfg, R, B, lam, w, b)
+    clear = wrapping & _cables_clear(robot, cfg, R, B, lam, w, b, diam)
     return mw, wrapping, mc, cc.closure & free, free, adm, feas, clear
 
 

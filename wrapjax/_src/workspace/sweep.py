@@ -187,7 +187,12 @@ def workspace(
         _diameter(robot, src, m, robot.P.dtype)  # checks shape and values, naming the cable
         d = np.broadcast_to(np.asarray(src, np.float64), (m,))
         diam = tuple(float(x) for x in d)
-    cfg = _Config(float(margin_tol), float(rank_tol), bounds, wt, diam)
+    cfg = _Config(float(margin_tol), float(rank_tol), bounds, wt, diam is not None)
+    # The diameters are a traced argument of the compiled chunks (a new diameter does not
+    # recompile); the robot goes in without its static cable_diameter for the same reason.
+    diam_arr = None if diam is None else jnp.asarray(diam, robot.P.dtype)
+    if robot.cable_diameter is not None:
+        robot = robot.replace(cable_diameter=None)
     mesh = _mesh(shard)
     ndev = 1 if mesh is None else mesh.size
     dt = robot.P.dtype
@@ -206,7 +211,9 @@ def workspace(
             devices=ndev,
             cable_interference=diam is not None,
         )
-        res = _enum._enumerate(robot, grid, cfg, branch_options(n_max), plan, mesh, progress)
+        res = _enum._enumerate(
+            robot, grid, cfg, branch_options(n_max), plan, mesh, progress, diam_arr
+        )
         settings["n_max"] = n_max
         settings["memory_budget_bytes"] = plan.budget_bytes
     else:
@@ -231,7 +238,16 @@ def workspace(
             chunk = min(chunk_size, int(budget) // ibp)
             settings["memory_budget_bytes"] = int(budget)
         res = _continuation(
-            robot, grid, cfg, state0, chunk, max_substep_deg, max_step_rad, mesh, progress
+            robot,
+            grid,
+            cfg,
+            state0,
+            chunk,
+            max_substep_deg,
+            max_step_rad,
+            mesh,
+            progress,
+            diam_arr,
         )
         settings["state0"] = {f: np.asarray(getattr(state0, f)).tolist() for f in WrapState._fields}
         settings["max_substep_deg"] = float(max_substep_deg)

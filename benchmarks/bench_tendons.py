@@ -10,7 +10,7 @@ memoryless path (independent poses: no history):
 * wrapjax_f32 / wrapjax_f64: jit(vmap(memoryless state, then lengths with their jacfwd
   Jacobian in one forward-mode pass)) over the N poses, the model's arrays in float32 / float64;
 * mujoco_batch_1t / mujoco_batch_2t: MuJoCo's C engine, `mujoco.batch.Batch(model, nsim=N,
-  nthread=k, persistent=True).forward(stage=mjSTAGE_POS)` (contacts and constraints disabled so
+  nthread=k).forward(stage=mjSTAGE_POS)` (contacts and constraints disabled so
   that the position stage does no collision work), reading ten_length and the sparse ten_J;
 * mujoco_loop_1t / mujoco_loop_2t: `mj_kinematics + mj_comPos + mj_tendon` per pose from Python
   in a pool of k threads (one MjData each), the least work MuJoCo needs for these outputs;
@@ -262,7 +262,8 @@ class BatchPeer:
         mm = mujoco.MjModel.from_xml_path(str(path))
         D = mujoco.mjtDisableBit
         mm.opt.disableflags |= int(D.mjDSBL_CONTACT) | int(D.mjDSBL_CONSTRAINT)
-        self.batch = mujoco.batch.Batch(mm, nsim=len(Q), nthread=nthread, persistent=True)
+        # Not persistent: one MjData per thread (10^5 persistent MjData of a myo model do not fit).
+        self.batch = mujoco.batch.Batch(mm, nsim=len(Q), nthread=nthread)
         self.qpos = self.batch.bind("qpos")
         self.ten_length = self.batch.bind("ten_length")
         self.ten_J = self.batch.bind("ten_J")

@@ -418,18 +418,22 @@ def test_transition_matches_numpy_reference():
     seen = set()
     for kw in ({}, {"prev_p0": q0, "prev_p1": q1}):
         tr = sph.transition(prev, p0, p1, R, max_step, **kw)
+        assert np.all(np.asarray(tr.state.turns) == 0)
+        new_side, new_angle, new_ok, new_amb = (
+            np.asarray(x) for x in (tr.state.side, tr.state.angle, tr.state.ok, tr.ambiguous)
+        )
+        prev_side, prev_angle, prev_ok = (np.asarray(x) for x in (prev.side, prev.angle, prev.ok))
         for i in range(n):
             extra = {"prev_p0": q0[i], "prev_p1": q1[i]} if kw else {}
             s, ang, amb, why = ref.sphere_transition_reference(
-                int(prev.side[i]), float(prev.angle[i]), p0[i], p1[i], R, max_step, **extra
+                int(prev_side[i]), float(prev_angle[i]), p0[i], p1[i], R, max_step, **extra
             )
             seen |= why
-            assert int(tr.state.side[i]) == s, (i, why)
-            assert abs(float(tr.state.angle[i]) - ang) < 1e-12
-            assert bool(tr.ambiguous[i]) == amb, (i, why)
-            assert bool(tr.state.ok[i]) == (bool(prev.ok[i]) and not amb)
+            assert new_side[i] == s, (i, why)
+            assert abs(new_angle[i] - ang) < 1e-12
+            assert new_amb[i] == amb, (i, why)
+            assert new_ok[i] == (prev_ok[i] and not amb)
     assert seen == {"jump", "entry", "slip", "plane", "inside"}
-    assert np.all(np.asarray(tr.state.turns) == 0)
 
 
 def test_invariance_under_rotation():
@@ -478,14 +482,19 @@ def test_vmap_equals_loop_and_jit():
 
     tr_v = jax.jit(jax.vmap(tr_fn))(prev, p0, p1, q0, q1)
     pa_v = jax.jit(jax.vmap(lambda a, b, s: sph.path(a, b, R, s)))(p0, p1, tr_v.state)
+    one = jax.jit(
+        lambda s, a, b, qa, qb: (
+            tr_fn(s, a, b, qa, qb),
+            sph.path(a, b, R, tr_fn(s, a, b, qa, qb).state),
+        )
+    )
     for i in range(20):
         prev_i = jax.tree.map(lambda x, i=i: x[i], prev)
-        tr = tr_fn(prev_i, p0[i], p1[i], q0[i], q1[i])
+        tr, pa = one(prev_i, p0[i], p1[i], q0[i], q1[i])
         for a, b in zip(tr.state, tr_v.state, strict=True):
             np.testing.assert_allclose(np.asarray(b[i]), np.asarray(a), rtol=1e-13, atol=1e-15)
         assert bool(tr.ambiguous) == bool(tr_v.ambiguous[i])
-        length = float(sph.path(p0[i], p1[i], R, tr.state).length)
-        assert abs(length - float(pa_v.length[i])) < 1e-13
+        assert abs(float(pa.length) - float(pa_v.length[i])) < 1e-13
     assert len(set(np.asarray(tr_v.state.side).tolist())) >= 2
 
 

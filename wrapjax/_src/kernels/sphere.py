@@ -37,6 +37,12 @@ side (which way round in that plane, about ``n``) and the wrap angle. With the o
   shortest path (side +1 where the straight segment cuts the sphere, else straight) and the step
   is flagged ``ambiguous`` (the length drops by a finite amount, which no sampling resolves;
   ``ok`` becomes False). A memoryless initial state already beyond pi slips at its first step.
+  MuJoCo's "forced" wrap (its sidesite on the far side of a segment that does not touch the
+  sphere) is never entered by the carried rule, since such a cable touches nothing; as an
+  initial state it is a longer-way wrap like any other.
+
+The tendon rollout (`wrapjax/_src/tendon/rollout.py`) passes the previous sample's points (at
+its first sample the same points: a zero step, nothing turns).
 
 Flags (`transition`'s ``ambiguous``), all measured on the step itself: the wrap angle moved by
 more than ``max_step_rad`` (a coarse entry, release or jump), a slip beyond pi, a point inside

@@ -131,3 +131,21 @@ def test_myo_sim_legacy_models_load(rel):
     model = wj.load_mjcf(os.path.join(MYO, rel))
     assert model.ntendon == m.ntendon > 0 and model.nwrap > 0
     assert (model.nq, model.nv) == (m.nq, m.nv)
+
+
+def test_load_mjcf_in_float32():
+    """With float64 off (JAX's default), quaternions stored in float32 are accepted."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, myo_sim, wrapjax as wj\n"
+        "p = os.path.join(os.path.dirname(myo_sim.__file__),"
+        " 'models/legacy/elbow/myoelbow_2dof6muscles.xml')\n"
+        "m = wj.load_mjcf(p)\n"
+        "print(m.body_pos.dtype, m.ntendon)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["float32", "6"]

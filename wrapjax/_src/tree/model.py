@@ -156,9 +156,12 @@ def _names(x: Any, n: int, name: str, prefix: str) -> tuple[str, ...]:
 def _check_unit(a: np.ndarray, name: str) -> None:
     if a.size == 0:
         return
-    err = np.abs(np.linalg.norm(a, axis=-1) - 1.0)
+    # Checked in float64 against a tolerance for the array's own precision: a unit quaternion
+    # stored in float32 is unit only to ~1e-7.
+    tol = max(_UNIT_TOL, 64 * float(np.finfo(a.dtype).eps)) if a.dtype.kind == "f" else _UNIT_TOL
+    err = np.abs(np.linalg.norm(np.asarray(a, np.float64), axis=-1) - 1.0)
     i = int(np.argmax(err))
-    if err[i] > _UNIT_TOL:
+    if err[i] > tol:
         raise ValueError(f"{name}[{i}]: expected a unit vector, got norm {1.0 - err[i]:.12g}")
 
 

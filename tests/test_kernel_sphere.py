@@ -191,7 +191,7 @@ def test_sidesite_crossing_while_wrapped_does_not_snap():
     assert np.all(np.asarray(states.side) == -1) and np.all(np.asarray(states.angle) < np.pi)
     lip, trap, step = _step_checks(p0, p1, lengths, np.asarray(g0), np.asarray(g1))
     assert np.all(lip)
-    assert np.all(trap <= 10.0 * step**2)
+    assert np.all(trap <= 2.0 * step**2)
     # MuJoCo's choice jumps exactly once (to straight); the carried one never does.
     dl_mj = np.abs(np.diff(L_mj))
     jumps_mj = dl_mj > 10.0 * step
@@ -263,7 +263,7 @@ def test_dense_random_motions_carry_without_snapping():
     assert np.sum(flagged & slip) >= 3 and np.sum(flagged & ~slip) <= 3
     lip, trap, step = _step_checks(p0, p1, lengths, g0, g1)
     assert np.all(lip[~flagged])
-    assert np.all(trap[~flagged] <= 50.0 * step[~flagged] ** 2)
+    assert np.all(trap[~flagged] <= 2.0 * step[~flagged] ** 2)  # measured max 0.12
     # entries, releases and both sides are exercised
     change = sides[:, 1:] != sides[:, :-1]
     assert np.sum(change & (prev_side == 0)) >= 10 and np.sum(change & (prev_side == 1)) >= 10

@@ -295,7 +295,9 @@ def _with_leaves(model, **changes):
 
 def test_rollout_gradients_wrt_sites_and_radii_match_finite_differences(wrap_model):
     m, model = wrap_model
-    Q, _, _ = smooth_trajectory(m, T_ROLL, np.random.default_rng(33))
+    # Seed 37: along this trajectory both the cylinder and the sphere are wrapped (so the
+    # radius gradients are not trivially 0) and every tendon stays valid.
+    Q, _, _ = smooth_trajectory(m, T_ROLL, np.random.default_rng(37))
     Q = jnp.asarray(Q)
     st0 = wj.tendon_state(model, Q[0])
     w = jnp.asarray(np.random.default_rng(34).normal(size=(T_ROLL, model.ntendon)))

@@ -41,6 +41,7 @@ __all__ = [
     "CircleGeometry",
     "circle_geometry",
     "circle_choice",
+    "circle_state",
     "check_sidesite",
 ]
 
@@ -170,6 +171,21 @@ def _sidesite_inside(sidesite, r):
     return (sx * sx + sy * sy + sz * sz) < r * r
 
 
+def circle_state(side, wraps, g: CircleGeometry, ok) -> WrapSegmentState:
+    """The memoryless `WrapSegmentState` of a circle choice (shared with the sphere kernel):
+    the arc ``alpha = (s Delta - gamma0 - gamma1) mod 2 pi`` where it wraps, no extra turns."""
+    raw = side.astype(g.delta.dtype) * g.delta - g.gamma0 - g.gamma1
+    angle = jnp.where(wraps, jnp.mod(raw, TWO_PI), 0.0)
+    side = jnp.where(wraps, side, 0).astype(jnp.int32)
+    shape = jnp.broadcast_shapes(side.shape, angle.shape, ok.shape)
+    return WrapSegmentState(
+        jnp.broadcast_to(side, shape),
+        jnp.zeros(shape, jnp.int32),
+        jnp.broadcast_to(angle, shape),
+        jnp.broadcast_to(ok, shape),
+    )
+
+
 def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     """MuJoCo's own (memoryless) wrap state of the segment p0 -> cylinder -> p1.
 
@@ -199,16 +215,7 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
         sx, sy, _ = _split(sidesite)
         side, wraps = circle_choice(x0, y0, x1, y1, r, g, (sx, sy))
         ok = ok & ~_sidesite_inside(sidesite, r)
-    raw = side.astype(x0.dtype) * g.delta - g.gamma0 - g.gamma1
-    angle = jnp.where(wraps, jnp.mod(raw, TWO_PI), 0.0)
-    side = jnp.where(wraps, side, 0).astype(jnp.int32)
-    shape = jnp.broadcast_shapes(side.shape, angle.shape, ok.shape)
-    return WrapSegmentState(
-        jnp.broadcast_to(side, shape),
-        jnp.zeros(shape, jnp.int32),
-        jnp.broadcast_to(angle, shape),
-        jnp.broadcast_to(ok, shape),
-    )
+    return circle_state(side, wraps, g, ok)
 
 
 def transition(

@@ -72,6 +72,7 @@ from wrapjax._src.kernels.cylinder import (
     check_sidesite,
     circle_choice,
     circle_geometry,
+    circle_state,
 )
 from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
 from wrapjax._src.numerics import (
@@ -169,16 +170,7 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
         sx, sy, sz = _split(sidesite)
         ok = ok & ((sx * sx + sy * sy + sz * sz) >= r * r)
     wraps = wraps & fine
-    raw = side.astype(dtype) * g.delta - g.gamma0 - g.gamma1
-    angle = jnp.where(wraps, jnp.mod(raw, TWO_PI), 0.0)
-    side = jnp.where(wraps, side, 0).astype(jnp.int32)
-    shape = jnp.broadcast_shapes(side.shape, angle.shape, ok.shape)
-    return WrapSegmentState(
-        jnp.broadcast_to(side, shape),
-        jnp.zeros(shape, jnp.int32),
-        jnp.broadcast_to(angle, shape),
-        jnp.broadcast_to(ok, shape),
-    )
+    return circle_state(side, wraps, g, ok)
 
 
 def transition(

@@ -503,6 +503,18 @@ def _defaults(dtype, L, residual_tol, length_std):
 # Public API
 
 
+def _gradient_free_state(state: WrapState, dtype) -> WrapState:
+    """The discrete wrap state as the solver carries it: fixed dtypes, no gradient."""
+    return jax.lax.stop_gradient(
+        WrapState(
+            jnp.asarray(state.lam, jnp.int32),
+            jnp.asarray(state.n, jnp.int32),
+            jnp.asarray(state.w, dtype),
+            jnp.asarray(state.ok, bool),
+        )
+    )
+
+
 def pose_from_lengths(
     robot: Robot,
     lengths: Any,
@@ -563,14 +575,7 @@ def pose_from_lengths(
     dtype = robot.P.dtype
     L = jnp.asarray(lengths, dtype)
     R0 = jnp.asarray(R_guess, dtype)
-    ref = jax.lax.stop_gradient(
-        WrapState(
-            jnp.asarray(state.lam, jnp.int32),
-            jnp.asarray(state.n, jnp.int32),
-            jnp.asarray(state.w, dtype),
-            jnp.asarray(state.ok, bool),
-        )
-    )
+    ref = _gradient_free_state(state, dtype)
     xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
     phi_ref = cable_geometries(jax.lax.stop_gradient(robot), R0[None]).phi[0]
     est, _ = _estimate(
@@ -645,14 +650,7 @@ def track(
     dtype = robot.P.dtype
     L = jnp.asarray(L, dtype)
     R0 = jnp.asarray(R0, dtype)
-    s0 = jax.lax.stop_gradient(
-        WrapState(
-            jnp.asarray(state0.lam, jnp.int32),
-            jnp.asarray(state0.n, jnp.int32),
-            jnp.asarray(state0.w, dtype),
-            jnp.asarray(state0.ok, bool),
-        )
-    )
+    s0 = _gradient_free_state(state0, dtype)
     robot_ng = jax.lax.stop_gradient(robot)
     eps = float(jnp.finfo(dtype).eps)
     xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)

@@ -1,0 +1,101 @@
+"""The workspace maps are those of the reference code, and agree with the per-pose functions.
+
+The stored maps (tests/data/workspace_reference_*.npz) were written by
+tests/make_workspace_reference.py on commit 00c5e14, before the workspace was made fast;
+the present code must give the same booleans, the same (lam, n) and margins within 1e-12.
+"""
+
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import wrapjax as wj
+
+sys.path.insert(0, str(Path(__file__).parent))
+import make_workspace_reference as ref  # noqa: E402
+
+CASES = {name: (robot, grid, s0) for name, robot, grid, s0 in ref.cases()}
+PARAMS = [
+    (name, mode, v)
+    for name in CASES
+    for mode in ("continuation", "enumerate")
+    for v in ("plain", "full")
+]
+
+
+@pytest.mark.parametrize("name,mode,variant", PARAMS)
+def test_same_maps_as_reference(name, mode, variant):
+    robot, grid, s0 = CASES[name]
+    kw = dict(ref.variants(robot.m))[variant]
+    got = ref.compute(robot, grid, s0, mode, kw)
+    with np.load(ref.DATA / f"workspace_reference_{name}_{mode}_{variant}.npz") as z:
+        want = {k: z[k] for k in z.files}
+    assert set(got) == set(want)
+    for k, w in want.items():
+        g = got[k]
+        assert g.shape == w.shape and g.dtype == w.dtype, k
+        if w.dtype.kind == "f":
+            np.testing.assert_allclose(g, w, rtol=0, atol=1e-12, err_msg=k)
+        else:
+            np.testing.assert_array_equal(g, w, err_msg=k)
+
+
+def test_continuation_map_equals_per_pose_rollout():
+    # Each pose's history, stated in the sweep docstring (spin from 0, then tilt, then
+    # azimuth, each through the grid values 0 outwards with 1 deg sub-steps), rolled out
+    # pose by pose with wrapjax.rollout, then wrench_closure / wrench_feasible at the end.
+    robot = wj.paper_robot()
+    s0 = wj.paper_initial_state(robot)
+    az, tl, sp = np.array([-90.0, 0.0, 60.0]), np.array([0.0, 30.0, 55.0]), np.array([-40.0, 0.0])
+    grid = wj.tilt_grid(az, tl, sp)
+    bounds = (0.5, 60.0)
+    wt = wj.LinkWeight(mass=0.3, com=(0.0, 0.0, 12.0), gravity=(0.0, 0.0, -981.0))
+    res = wj.workspace(robot, grid, state0=s0, progress=False, tension_bounds=bounds, weight=wt)
+
+    def path_to(target, axis_vals):
+        side = axis_vals[axis_vals >= 0] if target >= 0 else axis_vals[axis_vals < 0][::-1]
+        return np.concatenate([[0.0], side[: int(np.nonzero(side == target)[0][0]) + 1]])
+
+    def rot(a0, a1, a2):
+        r = np.deg2rad
+        return np.asarray(wj.rot_z(r(a0)) @ wj.rot_y(r(a1)) @ wj.rot_z(r(a2)))
+
+    def fine(path):
+        # 1 deg sub-steps between consecutive path values (as max_substep_deg = 1).
+        out = [path[0]]
+        for a, b in zip(path[:-1], path[1:], strict=True):
+            k = max(1, int(np.ceil(abs(b - a) - 1e-9)))
+            out.extend(a + (b - a) * np.arange(1, k + 1) / k)
+        return np.array(out)
+
+    roll = jax.jit(lambda R, s: wj.rollout(robot, R, s))
+    closure = jax.jit(wj.wrench_closure)
+    feas_fn = jax.jit(lambda W, w: wj.wrench_feasible(W, w, np.full(4, 0.5), np.full(4, 60.0)))
+    for i, a0 in enumerate(az):
+        for j, a1 in enumerate(tl):
+            for k, a2 in enumerate(sp):
+                legs = [
+                    [(0.0, 0.0, v) for v in fine(path_to(a2, sp))],
+                    [(0.0, v, a2) for v in fine(path_to(a1, tl))],
+                    [(v, a1, a2) for v in fine(path_to(a0, az))],
+                ]
+                Rs = np.stack([rot(*p) for lg in legs for p in lg])
+                t = Rs.shape[0] - 1  # padded to one length (one compilation): zero steps
+                Rs = np.concatenate([Rs, np.repeat(Rs[-1:], 400 - Rs.shape[0], axis=0)])
+                _, out = roll(Rs, s0)
+                out = jax.tree_util.tree_map(lambda x, t=t: np.asarray(x[: t + 1]), out)
+                ok = bool(np.all(np.asarray(out.valid[-1])))  # the carried history holds
+                W = np.cross(np.asarray(out.leave_point[-1]), np.asarray(out.direction[-1])).T
+                c = closure(W)
+                wext = wj.external_torque(wt, Rs[-1])
+                f = feas_fn(W, wext)
+                assert res.admissible[i, j, k] == ok, (i, j, k)
+                assert res.wrapping[i, j, k] == (bool(c.closure) and ok), (i, j, k)
+                want = float(c.margin) if ok else 0.0
+                np.testing.assert_allclose(res.margin[i, j, k], want, rtol=0, atol=1e-12)
+                assert res.feasible[i, j, k] == (bool(f.feasible) and ok), (i, j, k)
+                np.testing.assert_array_equal(res.lam[i, j, k], np.asarray(out.lam[-1]))
+                np.testing.assert_array_equal(res.n[i, j, k], np.asarray(out.n[-1]))

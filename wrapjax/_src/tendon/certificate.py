@@ -1,0 +1,553 @@
+"""A rigorous step certificate for the tendon rollout of a general `Model` (issue 9 (b)).
+
+The tendon rollout (`wrapjax/_src/tendon/rollout.py`) chooses every wrap segment's branch by
+continuity from the previous sample. That choice is provably right when the step is fine
+enough; this module bounds, for every step and wrap segment, how far the quantities that the
+kernel's continuity rule lifts can move, and certifies the step where the bounds are below the
+rule's aliasing limits. It is the general-model counterpart of the link robot's `step_bound`
+(`wrapjax/_src/rollout.py`, docs/model.md sections 7 and 8).
+
+**The step.** Between samples ``t - 1`` and ``t`` the joints move along the tangent-space
+line ``q(s) = integrate_pos(q[t-1], s v)``, ``s`` in [0, 1], ``v = q[t] (-) q[t-1]`` (MuJoCo's
+mj_differentiatePos: hinge/slide ``q[t] - q[t-1]``; ball and the free joint's rotation the
+shortest rotation, angle in [0, pi]; the free joint's translation the world difference). So
+each hinge turns at the constant rate ``w = |v_j|`` about its axis, each ball (and free
+rotation) at the constant rate ``w = |v_j|`` about an axis through its anchor (the free body's
+origin), and each slide (and free translation) moves at ``sigma = |v_j|``.
+
+**Motion of an end point in the surface frame (Gronwall).** A wrap segment's end point ``p``
+(a site) and the surface are on bodies of the tree; in the surface frame ``p`` moves only
+through the joints of the bodies on the tree path between the two bodies (below their common
+ancestor; the joints above move both rigidly). Seen from the surface, these joints form one
+serial chain, and ``p``'s velocity is the sum of each joint's contribution: ``omega_j x (p -
+a_j)`` (|.| <= ``w_j d_j``, ``d_j`` the distance from ``p`` to the hinge's axis line or to the
+ball's centre) plus each slide's velocity (|.| = ``sigma_j``). Let ``L(s)`` be the length of
+``p``'s path over [0, s] in the surface frame. The distance ``d_j`` changes only through the
+joints between joint j and ``p`` (the others move ``p`` and joint j's axis together), whose
+contributions are part of the same sum, so ``d_j(s) <= d_j(0) + L(s)``, and
+
+    L'(s) <= sum_j w_j (d_j(0) + L(s)) + sum_k sigma_k = W L(s) + C,   L(0) = 0,
+
+with ``W = sum_j w_j``, ``C = sum_j w_j d_j(0) + sum_k sigma_k``. By Gronwall's lemma
+``L(1) <= C (e^W - 1) / W`` (``= C`` for ``W = 0``; ``(e^W - 1) / W <= 1 / (1 - W)`` for
+``W < 1``, so this is at least as tight as the geometric-series bound). The same holds with
+the distances at the end of the step (the reversed step is the same path), and the bound used
+is the smaller one, ``D``. ``D`` bounds the path's total length, so every point of the path is
+within ``D`` of both ends: ``|p(s) - p(0)| + |p(1) - p(s)| <= D``.
+
+**Cylinder** (axis = local z; the rule lifts the azimuth difference ``Delta`` of the end points
+and the wrap angle ``alpha = s Delta - gamma0 - gamma1 + 2 pi k``, ``gamma = acos(r / rho)``).
+With ``rho(s)`` an end point's distance to the axis, ``rho(s) >= rho_lo = (rho(0) + rho(1) -
+D) / 2`` (from both ends). Where ``rho_lo >= r`` the point stays outside the cylinder and its
+azimuth moves by at most ``b = ln(rho(0) rho(1) / rho_lo^2)``: ``|d theta| = |dp_xy| / rho <=
+dl / rho`` along the path's arc length ``l``, and ``rho(l) >= max(rho(0) - l, rho(1) - (D -
+l))``, whose integral of ``dl / max(...)`` over [0, D] is that logarithm (at most ``D /
+rho_lo``); ``gamma`` is a function of ``rho`` alone, so its net change over the step is the
+exact ``|gamma(1) - gamma(0)|``. Hence
+
+* ``delta_rad = b0 + b1`` bounds the change of ``Delta``: below pi, the rule's lift of
+  ``Delta`` (a straight or just released segment: entry side and depth) is the true one;
+* ``wrap_rad = b0 + b1 + |dgamma0| + |dgamma1|`` bounds the change of the wrap angle (each
+  tangent point's azimuth moves by at most ``b_i + |dgamma_i|``): below pi the nearest branch
+  ``k`` (a wrapped segment) is the true one.
+
+**Sphere** (centre at the origin; the rule carries the orientation of the plane normal ``n =
+p0 x p1 / |p0 x p1|`` by ``s = s_prev sign(n . n_prev)``). With ``P_i = |p_i|``: ``P_lo =
+(P(0) + P(1) - D) / 2 <= P(s) <= P_hi = (P(0) + P(1) + D) / 2``. ``c = p0 x p1`` moves by at
+most ``D_c = D0 P1_hi + P0_hi D1`` (``dc = dp0 x p1 + p0 x dp1``), so ``|c(s)| >= c_lo =
+(|c(0)| + |c(1)| - D_c) / 2`` and, where ``c_lo > 0``, ``n`` is continuous over the step and
+turns by at most ``normal_rad = ln(|c(0)| |c(1)| / c_lo^2)`` (``|dn| <= |dc| / |c|``, the same
+integral as the cylinder's azimuth). Then:
+
+* a straight segment (any wrap entered within the step is on the side +1 about the continuous
+  ``n``, as the rule enters it) is certified where ``c_lo > 0`` and the points stay outside;
+* a wrapped segment keeps its orientation relative to the continuous ``n``; the rule finds it
+  where ``normal_rad < pi / 2`` (then ``n . n_prev > 0``);
+* the longer way round (side -1) slips off irreversibly once its arc ``2 pi - Delta - gamma0 -
+  gamma1`` exceeds pi, which a step could do and undo between samples: ``long_arc_max_rad``
+  bounds that arc over the step (``Delta(s) >= (Delta(0) + Delta(1) - delta_rad) / 2`` with
+  ``delta_rad = ln(P0(0) P0(1) / P0_lo^2) + ln(P1(0) P1(1) / P1_lo^2)`` bounding the path
+  length of both directions ``p_i / |p_i|`` on the unit sphere, hence the change of the angle
+  ``Delta`` between them, and ``gamma_i(s) >= acos(r / P_i_lo)``); side -1 is certified where
+  it is <= pi.
+
+Where a bound does not exist (a point may enter the surface within the step, a point on the
+cylinder's axis or at the sphere's centre, p0, the centre and p1 collinear) the angle bounds
+are +inf and ``exists`` is False: the step is not certified. Sample 0 is a zero step (the
+state is given at ``Q[0]``). Everything is gradient-free, jit- and vmap-compatible; the static
+structure (which joints lie between which point and which surface) is planned in numpy.
+
+Cost per step: one forward kinematics (body poses, sites, surfaces and every joint's world
+anchor and axis, in parallel over samples, outside the rollout's scan), then a few flops per
+(end point, joint on its path) pair and per wrap segment.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wrapjax._src.tree.kinematics import (
+    body_poses,
+    matTvec,
+    matvec,
+    quat_mul,
+    quat_to_mat,
+    site_positions,
+    surface_frames,
+)
+from wrapjax._src.tree.model import Model
+
+__all__ = [
+    "StepCertificate",
+    "TendonStepBound",
+    "certified_ok",
+    "tendon_step_bound",
+    "tendon_step_certificate",
+]
+
+# The rules' aliasing limits (module docstring): a lifted angle (cylinder) moves by less than
+# pi; the sphere's plane normal turns by less than pi / 2; the longer-way arc stays <= pi.
+CYLINDER_LIMIT_RAD = math.pi
+SPHERE_NORMAL_LIMIT_RAD = 0.5 * math.pi
+SPHERE_LONG_ARC_LIMIT_RAD = math.pi
+
+
+class TendonStepBound(NamedTuple):
+    """Bounds on one step (sample t-1 -> t) of every wrap segment, (T, nwrap) each.
+
+    Row 0 is the zero step at ``Q[0]``. Angles in rad, lengths in the model's unit; where
+    ``exists`` is False the angle bounds are +inf.
+
+    Attributes:
+        motion0: bound on the length of the path of the first end point (site before the
+            surface) in the surface's frame over the step.
+        motion1: the same for the second end point (site after the surface).
+        delta_rad: bound on the change of the angle Delta between the end points (cylinder:
+            their azimuth difference about the axis; sphere: their angle at the centre).
+        wrap_rad: bound on the change of the wrap angle (``delta_rad`` plus the exact changes
+            of both tangent offsets ``acos(r / rho)``).
+        normal_rad: sphere: bound on the turn of the plane normal ``p0 x p1 / |p0 x p1|``;
+            cylinder: 0.
+        long_arc_max_rad: sphere: upper bound of the longer-way arc ``2 pi - Delta - gamma0 -
+            gamma1`` over the step; cylinder: 0.
+        exists: the bounds hold: both end points stay outside the surface (cylinder: at
+            distance >= radius from the axis; sphere: from the centre) and, on a sphere, p0,
+            the centre and p1 stay non-collinear over the step.
+    """
+
+    motion0: jax.Array
+    motion1: jax.Array
+    delta_rad: jax.Array
+    wrap_rad: jax.Array
+    normal_rad: jax.Array
+    long_arc_max_rad: jax.Array
+    exists: jax.Array
+
+
+class StepCertificate(NamedTuple):
+    """Where the continuity rule's choice at sample t is provably right, (T, nwrap) bool each,
+    by the segment's side at sample t - 1.
+
+    Attributes:
+        straight: for a segment straight at t - 1 (cylinder: ``delta_rad < pi``; sphere: the
+            bound exists).
+        side_pos: for a segment wrapped on side +1 (cylinder: ``wrap_rad < pi``; sphere:
+            ``normal_rad < pi / 2``).
+        side_neg: for side -1 (cylinder: as side +1; sphere: also ``long_arc_max_rad <= pi``).
+    """
+
+    straight: jax.Array
+    side_pos: jax.Array
+    side_neg: jax.Array
+
+
+class _Plan(NamedTuple):
+    """Static structure (numpy): the (end point, joint) pairs and how to sum them."""
+
+    rot_pairs: np.ndarray  # (nrot, 2): end point index (2 w + e), joint index
+    rot_ball: np.ndarray  # (nrot,) bool: distance to the centre (ball, free) vs the axis line
+    lin_pairs: np.ndarray  # (nlin, 2): end point index, joint index (slide, free)
+
+
+def _path_joints(model: Model, b0: int, b1: int) -> list[int]:
+    """The joints of the bodies on the tree path between bodies b0 and b1 (below their common
+    ancestor), in joint order."""
+    parent = model.body_parent
+
+    def chain(b):
+        out = [b]
+        while b > 0:
+            b = parent[b]
+            out.append(b)
+        return out
+
+    c0, c1 = chain(b0), chain(b1)
+    common = set(c0) & set(c1)
+    bodies = {b for b in c0 + c1 if b not in common}
+    return [j for j, b in enumerate(model.jnt_body) if b in bodies]
+
+
+def _plan(model: Model) -> _Plan:
+    rot, ball, lin = [], [], []
+    for w, seg in enumerate(model.wrap_segments):
+        sb = model.wrap_body[seg.surface]
+        for e, site in enumerate((seg.site0, seg.site1)):
+            for j in _path_joints(model, model.site_body[site], sb):
+                kind = model.jnt_type[j]
+                if kind in ("hinge", "ball", "free"):
+                    rot.append((2 * w + e, j))
+                    ball.append(kind != "hinge")
+                if kind in ("slide", "free"):
+                    lin.append((2 * w + e, j))
+    return _Plan(
+        np.asarray(rot, np.int64).reshape(-1, 2),
+        np.asarray(ball, bool),
+        np.asarray(lin, np.int64).reshape(-1, 2),
+    )
+
+
+def _quat_angle(q0: jax.Array, q1: jax.Array) -> jax.Array:
+    """Angle in [0, pi] of the shortest rotation from unit quaternion q0 to q1 (..., 4)."""
+    conj = q0 * jnp.asarray([1.0, -1.0, -1.0, -1.0], q0.dtype)
+    r = quat_mul(conj, q1)
+    vec = jnp.sqrt(jnp.sum(r[..., 1:] ** 2, axis=-1))
+    return 2.0 * jnp.arctan2(vec, jnp.abs(r[..., 0]))
+
+
+def _unit4(q: jax.Array) -> jax.Array:
+    sq = jnp.sum(q * q, axis=-1, keepdims=True)
+    ok = sq > 0
+    unit = jnp.zeros_like(q).at[..., 0].set(1.0)
+    return jnp.where(ok, q / jnp.sqrt(jnp.where(ok, sq, 1.0)), unit)
+
+
+def _joint_rates(model: Model, Q: jax.Array):
+    """Per step (T, njnt): rotation rate w (hinge, ball, free rotation; rad) and translation
+    rate sigma (slide, free translation; length) of every joint. Row 0: zeros."""
+    T = Q.shape[0]
+    dt = Q.dtype
+    w = jnp.zeros((T, model.njnt), dt)
+    sig = jnp.zeros((T, model.njnt), dt)
+    if T < 2 or model.njnt == 0:
+        return w, sig
+    q0, q1 = Q[:-1], Q[1:]
+    qadr = np.asarray(model.jnt_qposadr, np.int64)
+    for j, kind in enumerate(model.jnt_type):
+        a = int(qadr[j])
+        if kind in ("hinge", "slide"):
+            d = jnp.abs(q1[:, a] - q0[:, a])
+            w = w.at[1:, j].set(d) if kind == "hinge" else w
+            sig = sig.at[1:, j].set(d) if kind == "slide" else sig
+        elif kind == "ball":
+            w = w.at[1:, j].set(_quat_angle(_unit4(q0[:, a : a + 4]), _unit4(q1[:, a : a + 4])))
+        else:  # free: world translation, then the rotation about the body origin
+            d = q1[:, a : a + 3] - q0[:, a : a + 3]
+            sig = sig.at[1:, j].set(jnp.sqrt(jnp.sum(d * d, axis=-1)))
+            qa = _unit4(q0[:, a + 3 : a + 7])
+            qb = _unit4(q1[:, a + 3 : a + 7])
+            w = w.at[1:, j].set(_quat_angle(qa, qb))
+    return w, sig
+
+
+def _axis_angle_mat(axis: jax.Array, angle: jax.Array) -> jax.Array:
+    half = 0.5 * angle
+    q = jnp.concatenate([jnp.cos(half)[..., None], axis * jnp.sin(half)[..., None]], axis=-1)
+    return quat_to_mat(q)
+
+
+def _joint_world(model: Model, q: jax.Array, xpos: jax.Array, xmat: jax.Array):
+    """World anchor (njnt, 3) and unit axis (njnt, 3) of every joint at configuration q.
+
+    A body's joints act in order, each in the frame reached before it (mj_kinematics): that
+    frame is the parent's world frame composed with the body offset and the earlier joints.
+    A free joint's anchor is its body's origin (its axis is unused).
+    """
+    njnt = model.njnt
+    dt = xpos.dtype
+    anchor = jnp.zeros((njnt, 3), dt)
+    axis = jnp.zeros((njnt, 3), dt)
+    jt, jb = model.jnt_type, model.jnt_body
+    qadr = np.asarray(model.jnt_qposadr, np.int64)
+    qpos0 = model.qpos0
+    free = [j for j in range(njnt) if jt[j] == "free"]
+    if free:
+        fi = np.asarray(free, np.int64)
+        anchor = anchor.at[fi].set(xpos[np.asarray([jb[j] for j in free], np.int64)])
+    bodies = sorted({jb[j] for j in range(njnt) if jt[j] != "free"})
+    if not bodies:
+        return anchor, axis
+    row = {b: i for i, b in enumerate(bodies)}
+    bi = np.asarray(bodies, np.int64)
+    par = np.asarray([model.body_parent[b] for b in bodies], np.int64)
+    # Frame before the body's first joint.
+    p = xpos[par] + matvec(xmat[par], model.body_pos[bi])
+    R = jnp.sum(xmat[par][:, :, :, None] * quat_to_mat(model.body_quat[bi])[:, None, :, :], -2)
+    slots: dict[int, list[int]] = {}
+    for j in range(njnt):
+        if jt[j] != "free":
+            slots.setdefault(j - min(k for k in range(njnt) if jb[k] == jb[j]), []).append(j)
+    for k in sorted(slots):
+        js = np.asarray(slots[k], np.int64)
+        r = np.asarray([row[jb[j]] for j in slots[k]], np.int64)
+        Rj, pj = R[r], p[r]
+        anchor = anchor.at[js].set(pj + matvec(Rj, model.jnt_pos[js]))
+        axis = axis.at[js].set(matvec(Rj, model.jnt_axis[js]))
+        # The joint's own transform, then the frame after it.
+        jp = jnp.zeros((len(js), 3), dt)
+        jm = jnp.broadcast_to(jnp.eye(3, dtype=dt), (len(js), 3, 3))
+        kinds = [jt[j] for j in slots[k]]
+        a = qadr[js]
+        hinge = np.asarray([t == "hinge" for t in kinds])
+        slide = np.asarray([t == "slide" for t in kinds])
+        ball = np.asarray([t == "ball" for t in kinds])
+        if hinge.any():
+            hm = _axis_angle_mat(model.jnt_axis[js[hinge]], q[a[hinge]] - qpos0[a[hinge]])
+            jm = jm.at[np.flatnonzero(hinge)].set(hm)
+        if ball.any():
+            bq = _unit4(q[a[ball][:, None] + np.arange(4)])
+            jm = jm.at[np.flatnonzero(ball)].set(quat_to_mat(bq))
+        rotating = hinge | ball
+        if rotating.any():
+            ri = np.flatnonzero(rotating)
+            anc = model.jnt_pos[js[rotating]]
+            jp = jp.at[ri].set(anc - matvec(jm[ri], anc))
+        if slide.any():
+            si = np.flatnonzero(slide)
+            jp = jp.at[si].set(model.jnt_axis[js[slide]] * (q[a[slide]] - qpos0[a[slide]])[:, None])
+        p = p.at[r].set(pj + matvec(Rj, jp))
+        R = R.at[r].set(jnp.sum(Rj[:, :, :, None] * jm[:, None, :, :], -2))
+    return anchor, axis
+
+
+def _sample_geometry(model: Model, plan: _Plan, q: jax.Array):
+    """At one configuration: local end points (nwrap, 3) x 2 and the (end point, joint)
+    distances (nrot,)."""
+    poses = body_poses(model, q)
+    sites = site_positions(model, poses)
+    gpos, gmat = surface_frames(model, poses)
+    ws = model.wrap_segments
+    surf = np.asarray([w.surface for w in ws], np.int64)
+    s0 = np.asarray([w.site0 for w in ws], np.int64)
+    s1 = np.asarray([w.site1 for w in ws], np.int64)
+    c, R = gpos[surf], gmat[surf]
+    p0 = matTvec(R, sites[s0] - c)
+    p1 = matTvec(R, sites[s1] - c)
+    if plan.rot_pairs.shape[0] == 0:
+        return p0, p1, jnp.zeros((0,), q.dtype)
+    anchor, axis = _joint_world(model, q, poses.xpos, poses.xmat)
+    pt, jn = plan.rot_pairs[:, 0], plan.rot_pairs[:, 1]
+    ends = np.stack([s0, s1], axis=1).reshape(-1)  # end point 2 w + e -> its site
+    x = sites[ends[pt]] - anchor[jn]
+    u = axis[jn]
+    cx = x[:, 1] * u[:, 2] - x[:, 2] * u[:, 1]
+    cy = x[:, 2] * u[:, 0] - x[:, 0] * u[:, 2]
+    cz = x[:, 0] * u[:, 1] - x[:, 1] * u[:, 0]
+    d_axis = jnp.sqrt(cx * cx + cy * cy + cz * cz)
+    d_ball = jnp.sqrt(jnp.sum(x * x, axis=-1))
+    return p0, p1, jnp.where(jnp.asarray(plan.rot_ball), d_ball, d_axis)
+
+
+def _gronwall(W: jax.Array, C: jax.Array) -> jax.Array:
+    """C (e^W - 1) / W, = C at W = 0 (W >= 0)."""
+    small = W < 1e-6
+    Ws = jnp.where(small, 1.0, W)
+    f = jnp.where(small, 1.0 + 0.5 * W + W * W / 6.0, jnp.expm1(Ws) / Ws)
+    return C * f
+
+
+def _motion(model: Model, plan: _Plan, Q: jax.Array, dist: jax.Array) -> jax.Array:
+    """(T, 2 nwrap) bound D on each end point's path length in its surface frame."""
+    T = Q.shape[0]
+    npt = 2 * model.nwrap
+    w, sig = _joint_rates(model, Q)
+    dt = Q.dtype
+    W = jnp.zeros((T, npt), dt)
+    C0 = jnp.zeros((T, npt), dt)
+    C1 = jnp.zeros((T, npt), dt)
+    if plan.rot_pairs.shape[0]:
+        pt, jn = plan.rot_pairs[:, 0], plan.rot_pairs[:, 1]
+        wr = w[:, jn]  # (T, nrot)
+        d_prev = jnp.concatenate([dist[:1], dist[:-1]])
+        W = W.at[:, pt].add(wr)
+        C0 = C0.at[:, pt].add(wr * d_prev)
+        C1 = C1.at[:, pt].add(wr * dist)
+    if plan.lin_pairs.shape[0]:
+        pt, jn = plan.lin_pairs[:, 0], plan.lin_pairs[:, 1]
+        C0 = C0.at[:, pt].add(sig[:, jn])
+        C1 = C1.at[:, pt].add(sig[:, jn])
+    return jnp.minimum(_gronwall(W, C0), _gronwall(W, C1))
+
+
+def _acos_ratio(r, rho):
+    """acos(r / rho) for rho >= r > 0 (0 where rho <= r), as atan2(sqrt(rho^2 - r^2), r)."""
+    t = jnp.sqrt(jnp.maximum(rho * rho - r * r, 0.0))
+    return jnp.arctan2(t, r)
+
+
+def _norm(x):
+    return jnp.sqrt(jnp.sum(x * x, axis=-1))
+
+
+def _turn(a, b, lo, exists):
+    """ln(a b / lo^2): the bound on the integral of |dx| / |x| along a path from |x| = b to
+    |x| = a of length <= D with |x| >= lo = (a + b - D) / 2 (module docstring); 0 where not
+    `exists` (the caller puts +inf there)."""
+    lo_s = jnp.where(exists, lo, 1.0)
+    return jnp.where(exists, jnp.log1p((a - lo) / lo_s) + jnp.log1p((b - lo) / lo_s), 0.0)
+
+
+def _cylinder_bounds(p0, p1, q0, q1, r, D0, D1):
+    """Bounds for cylinder wraps: (delta, wrap, exists); p at t, q at t - 1, (T, n, 3)."""
+    rho0, rho1 = _norm(p0[..., :2]), _norm(p1[..., :2])
+    pr0, pr1 = _norm(q0[..., :2]), _norm(q1[..., :2])
+    lo0 = jnp.minimum(0.5 * (rho0 + pr0 - D0), jnp.minimum(rho0, pr0))
+    lo1 = jnp.minimum(0.5 * (rho1 + pr1 - D1), jnp.minimum(rho1, pr1))
+    exists = (lo0 >= r) & (lo1 >= r) & (r > 0)
+    b = _turn(rho0, pr0, lo0, exists) + _turn(rho1, pr1, lo1, exists)
+    dg = jnp.abs(_acos_ratio(r, rho0) - _acos_ratio(r, pr0))
+    dg = dg + jnp.abs(_acos_ratio(r, rho1) - _acos_ratio(r, pr1))
+    inf = jnp.inf
+    return jnp.where(exists, b, inf), jnp.where(exists, b + dg, inf), exists
+
+
+def _cross(a, b):
+    return jnp.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
+def _sphere_bounds(p0, p1, q0, q1, r, D0, D1):
+    """Bounds for sphere wraps: (delta, wrap, normal, long_arc_max, exists)."""
+    P0, P1, M0, M1 = _norm(p0), _norm(p1), _norm(q0), _norm(q1)
+    lo0 = jnp.minimum(0.5 * (P0 + M0 - D0), jnp.minimum(P0, M0))
+    lo1 = jnp.minimum(0.5 * (P1 + M1 - D1), jnp.minimum(P1, M1))
+    hi0 = jnp.maximum(0.5 * (P0 + M0 + D0), jnp.maximum(P0, M0))
+    hi1 = jnp.maximum(0.5 * (P1 + M1 + D1), jnp.maximum(P1, M1))
+    c_new, c_old = _cross(p0, p1), _cross(q0, q1)
+    cn, co = _norm(c_new), _norm(c_old)
+    Dc = D0 * hi1 + hi0 * D1
+    c_lo = jnp.minimum(0.5 * (cn + co - Dc), jnp.minimum(cn, co))
+    exists = (lo0 >= r) & (lo1 >= r) & (r > 0) & (c_lo > 0)
+    lo0s = jnp.where(exists, lo0, 1.0)
+    lo1s = jnp.where(exists, lo1, 1.0)
+    delta = _turn(P0, M0, lo0, exists) + _turn(P1, M1, lo1, exists)
+    ang_new = jnp.arctan2(cn, jnp.sum(p0 * p1, axis=-1))
+    ang_old = jnp.arctan2(co, jnp.sum(q0 * q1, axis=-1))
+    dg = jnp.abs(_acos_ratio(r, P0) - _acos_ratio(r, M0))
+    dg = dg + jnp.abs(_acos_ratio(r, P1) - _acos_ratio(r, M1))
+    normal = _turn(cn, co, c_lo, exists)
+    ang_lo = jnp.maximum(0.5 * (ang_new + ang_old - delta), 0.0)
+    long_max = 2.0 * math.pi - ang_lo - _acos_ratio(r, lo0s) - _acos_ratio(r, lo1s)
+    inf = jnp.inf
+    return (
+        jnp.where(exists, delta, inf),
+        jnp.where(exists, delta + dg, inf),
+        jnp.where(exists, normal, inf),
+        jnp.where(exists, long_max, inf),
+        exists,
+    )
+
+
+def _check(model, Q) -> None:
+    if not isinstance(model, Model):
+        raise TypeError(f"model: expected a wrapjax.Model, got {type(model).__name__}")
+    shp = np.shape(Q)
+    if len(shp) != 2 or shp[1] != model.nq or shp[0] < 1:
+        raise ValueError(f"Q: expected shape (T, {model.nq}) with T >= 1, got {shp}")
+
+
+def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
+    """Rigorous bounds on how far every step of a joint trajectory moves each wrap segment.
+
+    Step t goes from ``Q[t-1]`` to ``Q[t]`` along ``integrate_pos(Q[t-1], s v)`` (module
+    docstring: the Gronwall bound on the end points' motion in the surface frame, and from it
+    the bounds on the angles the kernels' continuity rules lift). Gradient-free; works under
+    `jit` and `vmap`.
+
+    Args:
+        model: the model.
+        Q: (T, nq) joint trajectory (qpos per sample).
+
+    Returns:
+        `TendonStepBound` of (T, nwrap) arrays (row 0: the zero step at ``Q[0]``).
+    """
+    _check(model, Q)
+    model = jax.lax.stop_gradient(model)
+    Q = jax.lax.stop_gradient(jnp.asarray(Q, model.body_pos.dtype))
+    T, nw = Q.shape[0], model.nwrap
+    dt = Q.dtype
+    if nw == 0:
+        z = jnp.zeros((T, 0), dt)
+        return TendonStepBound(z, z, z, z, z, z, jnp.zeros((T, 0), bool))
+    plan = _plan(model)
+    p0, p1, dist = jax.vmap(lambda q: _sample_geometry(model, plan, q))(Q)
+    D = _motion(model, plan, Q, dist).reshape(T, nw, 2)
+    D0, D1 = D[..., 0], D[..., 1]
+
+    def prev(x):
+        return jnp.concatenate([x[:1], x[:-1]])
+
+    q0, q1 = prev(p0), prev(p1)
+    r = model.wrap_radius[np.asarray([w.surface for w in model.wrap_segments], np.int64)]
+    r = jnp.broadcast_to(r, (T, nw))
+    zero = jnp.zeros((T, nw), dt)
+    delta, wrap, normal, long_max = zero, zero, zero, zero
+    exists = jnp.zeros((T, nw), bool)
+    kinds = [model.wrap_type[w.surface] for w in model.wrap_segments]
+    for kind in ("cylinder", "sphere"):
+        idx = np.asarray([k for k, t in enumerate(kinds) if t == kind], np.int64)
+        if idx.size == 0:
+            continue
+        args = (p0[:, idx], p1[:, idx], q0[:, idx], q1[:, idx], r[:, idx], D0[:, idx], D1[:, idx])
+        if kind == "cylinder":
+            d, wr, ex = _cylinder_bounds(*args)
+        else:
+            d, wr, nr, lm, ex = _sphere_bounds(*args)
+            normal = normal.at[:, idx].set(nr)
+            long_max = long_max.at[:, idx].set(lm)
+        delta = delta.at[:, idx].set(d)
+        wrap = wrap.at[:, idx].set(wr)
+        exists = exists.at[:, idx].set(ex)
+    return TendonStepBound(D0, D1, delta, wrap, normal, long_max, exists)
+
+
+def tendon_step_certificate(model: Model, Q: jax.Array) -> StepCertificate:
+    """Where each step's continuity choice is provably right (`StepCertificate`, (T, nwrap)),
+    from `tendon_step_bound` and the kernels' aliasing limits (module docstring)."""
+    b = tendon_step_bound(model, Q)
+    sphere = jnp.asarray(
+        np.asarray([model.wrap_type[w.surface] == "sphere" for w in model.wrap_segments], bool)
+    ).reshape(-1)
+    cyl_straight = b.exists & (b.delta_rad < CYLINDER_LIMIT_RAD)
+    cyl_wrapped = b.exists & (b.wrap_rad < CYLINDER_LIMIT_RAD)
+    sph_pos = b.exists & (b.normal_rad < SPHERE_NORMAL_LIMIT_RAD)
+    sph_neg = sph_pos & (b.long_arc_max_rad <= SPHERE_LONG_ARC_LIMIT_RAD)
+    return StepCertificate(
+        jnp.where(sphere, b.exists, cyl_straight),
+        jnp.where(sphere, sph_pos, cyl_wrapped),
+        jnp.where(sphere, sph_neg, cyl_wrapped),
+    )
+
+
+def certified_ok(cert: StepCertificate, side0: jax.Array, side: jax.Array) -> jax.Array:
+    """(T, nwrap) bool: every step up to and including t is certified for the side the segment
+    had before it (cumulative, like the rollout's ``ok``).
+
+    Args:
+        cert: the `StepCertificate` of the trajectory.
+        side0: (nwrap,) the side before sample 0 (the rollout's ``state0.side``).
+        side: (T, nwrap) the side after each sample (the rollout's states).
+    """
+    prev = jnp.concatenate([jnp.asarray(side0)[None], jnp.asarray(side)[:-1]], axis=0)
+    c = jnp.where(prev == 0, cert.straight, jnp.where(prev > 0, cert.side_pos, cert.side_neg))
+    return jax.lax.cummin(c.astype(jnp.int32), axis=0).astype(bool)

@@ -257,9 +257,26 @@ def _evaluate(robot: Robot, R, ref: WrapState, phi_ref, transitions: bool, max_s
     return _Eval(length, jac, lam, w, g1, valid, amb)
 
 
-def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterations, xtol):
+def _lm_solve(
+    robot,
+    L_meas,
+    R0,
+    ref,
+    phi_ref,
+    transitions,
+    max_step_rad,
+    iterations,
+    xtol,
+    mu0=POSE_DAMPING_INIT,
+):
     """Levenberg-Marquardt on SO(3), at most `iterations` steps; returns (R, _Eval,
-    iterations, stationary)."""
+    iterations, stationary).
+
+    `mu0` is the initial damping (relative to trace(J^T J) / 3). `mu0 = 0` (used by `track`,
+    whose warm start is close): the steps are pure Gauss-Newton (quadratic convergence also
+    along a barely observable direction, which a fixed damping would slow down) until one is
+    rejected; a rejection switches the damping on at `POSE_DAMPING_INIT`.
+    """
     dtype = L_meas.dtype
     e0 = _evaluate(robot, R0, ref, phi_ref, transitions, max_step_rad)
     big = jnp.asarray(jnp.finfo(dtype).max / 4, dtype)
@@ -298,8 +315,9 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
         R = jnp.where(accept, Rc, R)
         e = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), ec, e)
         cost = jnp.where(accept, costc, cost)
-        mu = jnp.where(done, mu, jnp.where(accept, mu * 0.1, mu * 10.0))
-        mu = jnp.clip(mu, POSE_DAMPING_MIN, POSE_DAMPING_MAX)
+        rejected = jnp.where(mu == 0, POSE_DAMPING_INIT, mu * 10.0)
+        mu = jnp.where(done, mu, jnp.where(accept, mu * 0.1, rejected))
+        mu = jnp.where(mu == 0, mu, jnp.clip(mu, POSE_DAMPING_MIN, POSE_DAMPING_MAX))
         it = it + (~done).astype(jnp.int32)
         return R, e, cost, mu, done | stationary, it
 
@@ -307,7 +325,7 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
         R0,
         e0,
         cost_of(e0),
-        jnp.asarray(POSE_DAMPING_INIT, dtype),
+        jnp.asarray(mu0, dtype),
         jnp.asarray(False),
         jnp.asarray(0, jnp.int32),
     )
@@ -328,35 +346,55 @@ def _lm_solve(robot, L_meas, R0, ref, phi_ref, transitions, max_step_rad, iterat
     return R, e, it, done
 
 
-def _implicit_R(robot: Robot, L_meas, R_star, lam, w_state):
-    """R_star with the gradient of the least-squares solution (implicit function theorem).
+def _lengths_near(robot: Robot, R_star, lam, w_state, delta):
+    """Lengths (m,) at `expm(hat(delta)) R_star` on the branch (lam, w_state)."""
+    Rd = expm_so3(delta) @ R_star
+    g = cable_geometries(robot, Rd[None])
+    return _kinematics_all(robot, Rd[None], g, lam[None], w_state[None])[0][0]
 
-    The branch (lam, w_state) is held; the unknown is the rotation vector `delta` of
-    `expm(hat(delta)) R_star`, the root of the gradient of 1/2 |L(delta) - L_meas|^2.
+
+@jax.custom_jvp
+def _solution(robot: Robot, L_meas, R_star, lam, w_state, length_star):
+    """`(R_star, length_star)`, the solver's result, with the gradient of the least-squares
+    solution (implicit function theorem).
+
+    The forward pass is free (the solver's own result comes back unchanged; no derivative
+    machinery runs unless a derivative is asked for). The branch (lam, w_state) is held;
+    the unknown is the rotation vector `delta` of `expm(hat(delta)) R_star`, the root of the
+    gradient of 1/2 |L(delta) - L_meas|^2: `d delta = -A^-1 (d grad)` with A its Jacobian
+    in `delta` (the cost's Hessian, second-order terms included); `dR = hat(d delta) R_star`
+    and `d length = J d delta + d length / d robot`.
     """
+    return R_star, length_star
+
+
+@_solution.defjvp
+def _solution_jvp(primals, tangents):
+    robot, L_meas, R_star, lam, w_state, length_star = primals
+    d_robot, d_L = tangents[0], tangents[1]
     R_star = jax.lax.stop_gradient(R_star)
     lam = jax.lax.stop_gradient(lam)
     w_state = jax.lax.stop_gradient(w_state)
+    zero = jnp.zeros(3, R_star.dtype)
 
-    def cost(delta):
-        Rd = expm_so3(delta) @ R_star
-        g = cable_geometries(robot, Rd[None])
-        length = _kinematics_all(robot, Rd[None], g, lam[None], w_state[None])[0][0]
-        r = length - L_meas
-        return 0.5 * jnp.sum(r * r)
+    def grad_cost(delta, rob, Lm):
+        def cost(d):
+            r = _lengths_near(rob, R_star, lam, w_state, d) - Lm
+            return 0.5 * jnp.sum(r * r)
 
-    f = jax.grad(cost)
+        return jax.grad(cost)(delta)
 
-    def solve(_f, x0):
-        return jnp.zeros_like(x0)
-
-    def tangent_solve(g, y):
-        A = jax.jacfwd(g)(y)
-        reg = jnp.finfo(y.dtype).eps * (jnp.trace(A) + 1.0)
-        return jnp.linalg.solve(A + reg * jnp.eye(3, dtype=y.dtype), y)
-
-    delta = jax.lax.custom_root(f, jnp.zeros(3, R_star.dtype), solve, tangent_solve)
-    return expm_so3(delta) @ R_star
+    A = jax.jacfwd(grad_cost)(zero, robot, L_meas)
+    reg = jnp.finfo(A.dtype).eps * (jnp.trace(A) + 1.0)
+    _, b = jax.jvp(lambda rob, Lm: grad_cost(zero, rob, Lm), (robot, L_meas), (d_robot, d_L))
+    d_delta = -jnp.linalg.solve(A + reg * jnp.eye(3, dtype=A.dtype), b)
+    dR = _hat(d_delta) @ R_star
+    _, d_length = jax.jvp(
+        lambda d, rob: _lengths_near(rob, R_star, lam, w_state, d),
+        (zero, robot),
+        (d_delta, d_robot),
+    )
+    return (R_star, length_star), (dR, d_length)
 
 
 def _covariance(J, length_std):
@@ -370,6 +408,51 @@ def _covariance(J, length_std):
     cond = jnp.where(lam_e[0] > guard, jnp.sqrt(top / lam_s[0]), jnp.inf)
     s2 = 1.0 if length_std is None else jnp.asarray(length_std, dtype) ** 2
     return cov * s2, cond
+
+
+def _condition(J: jax.Array) -> jax.Array:
+    """Condition number sqrt(lam_max / lam_min) of `H = J^T J` ((m, 3) J), without an
+    eigendecomposition (elementwise: cheap inside `track`'s scan under `vmap`).
+
+    The smallest eigenvalue is the smallest root of the characteristic polynomial
+    `x^3 - c1 x^2 + c2 x - c3` (c1 = tr H, c2 = sum of the principal 2 x 2 minors,
+    c3 = det H), by Newton's method from 0 (monotone for a polynomial with real roots;
+    16 steps: quadratic convergence, or at least halving the error near a double root);
+    the two others are the roots of `x^2 - s x + q` with `s = c1 - lam_min`,
+    `q = c2 - lam_min s`. Same conventions as `_covariance`: inf when
+    `lam_min <= eps lam_max`. Like any method working on H, it resolves conditions up to
+    about `1 / sqrt(eps)`.
+    """
+    H = J.T @ J
+    dtype = J.dtype
+    c1 = H[0, 0] + H[1, 1] + H[2, 2]
+    c2 = (
+        H[0, 0] * H[1, 1]
+        - H[0, 1] * H[1, 0]
+        + H[0, 0] * H[2, 2]
+        - H[0, 2] * H[2, 0]
+        + H[1, 1] * H[2, 2]
+        - H[1, 2] * H[2, 1]
+    )
+    c3 = (
+        H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+        - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+        + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0])
+    )
+    tiny = jnp.finfo(dtype).tiny
+
+    def newton(x, _):
+        p = ((x - c1) * x + c2) * x - c3
+        dp = (3.0 * x - 2.0 * c1) * x + c2
+        return x - p / jnp.where(dp > tiny, dp, tiny), None
+
+    lo, _ = jax.lax.scan(newton, jnp.zeros((), dtype), None, length=16, unroll=True)
+    s_ = c1 - lo
+    q = c2 - lo * s_
+    top = 0.5 * s_ + jnp.sqrt(jnp.maximum(0.25 * s_ * s_ - q, 0.0))
+    top = jnp.maximum(top, tiny)
+    guard = top * jnp.finfo(dtype).eps
+    return jnp.where(lo > guard, jnp.sqrt(top / jnp.maximum(lo, guard)), jnp.inf)
 
 
 def _estimate(
@@ -400,9 +483,7 @@ def _estimate(
         iterations,
         xtol,
     )
-    R_d = _implicit_R(robot, L_meas, R, e.lam, e.w)
-    g = cable_geometries(robot, R_d[None])
-    length = _kinematics_all(robot, R_d[None], g, e.lam[None], e.w[None])[0][0]
+    R_d, length = _solution(robot, L_meas, R, e.lam, e.w, e.length)
     errors = length - L_meas
     residual = jnp.sqrt(jnp.mean(errors * errors))
     cov, cond = _covariance(e.jac, length_std)
@@ -600,7 +681,11 @@ def pose_from_lengths(
 def _certified(robot, R_prev, R_new, ref: WrapState):
     """The rollout's certificate of the step R_prev -> R_new, (m,) bool."""
     Rs = jnp.stack([R_prev, R_new])
-    g = cable_geometries(robot, Rs)
+    return _certificate(robot, Rs, cable_geometries(robot, Rs), ref)
+
+
+def _certificate(robot, Rs, g, ref: WrapState):
+    """The certificate of the step Rs[0] -> Rs[1] ((2, 3, 3)) from the geometries (2, m)."""
     b = step_bound(robot, Rs, g)
     wrapped = b.exists[1] & (b.wrap_rad[1] < math.pi)
     free = b.exists[1] & (b.phi_rad[1] < math.pi)
@@ -661,34 +746,46 @@ def track(
     else:
         rtol_all = jnp.broadcast_to(jnp.asarray(residual_tol, dtype), L.shape[:1])
 
-    def body(carry, xs):
-        s, R_prev = carry
-        L_t, rtol_t = xs
-        phi_ref = cable_geometries(robot_ng, jax.lax.stop_gradient(R_prev)[None]).phi[0]
-        est, _ = _estimate(
-            robot,
-            L_t,
-            R_prev,
-            s,
-            phi_ref,
-            transitions=True,
-            max_step_rad=max_step_rad,
-            iterations=iterations,
-            residual_tol=rtol_t,
-            length_std=length_std,
-            xtol=xtol,
-        )
-        R_new = jax.lax.stop_gradient(est.R)
-        cert = _certified(robot_ng, jax.lax.stop_gradient(R_prev), R_new, s)
-        geom_ok = est.valid  # includes s.ok and the transition's own flag
-        new_ok = geom_ok & cert
-        new_s = WrapState(est.lam, est.n, jax.lax.stop_gradient(est.w), new_ok)
-        ambiguous = s.ok & ~new_ok
-        conv = est.converged & jnp.all(cert)
-        out = (est.R, est.residual, conv, est.iterations, est.condition, est.lam, est.n, est.w)
-        return (new_s, R_new), (*out, new_ok, ambiguous)
+    g0 = cable_geometries(robot_ng, R0[None])
+    g0 = jax.tree_util.tree_map(lambda x: x[0], g0)
 
-    (state_T, _), ys = jax.lax.scan(body, (s0, R0), (L, rtol_all))
+    def body(carry, xs):
+        # s: the state at R_prev; g_prev: the geometry there; R_prev2: the estimate before.
+        s, R_prev, R_prev2, g_prev = carry
+        L_t, rtol_t = xs
+        # Warm start: constant angular velocity, (R_prev R_prev2^T) R_prev (exact for a
+        # uniform turn; R_prev itself at the first sample, where R_prev2 = R_prev).
+        R_pred = _orthonormalize((R_prev @ R_prev2.T) @ R_prev)
+        R_star, e, it, stationary = _lm_solve(
+            robot_ng,
+            L_t,
+            R_pred,
+            s,
+            g_prev.phi,
+            True,
+            max_step_rad,
+            iterations,
+            xtol,
+            mu0=0.0,
+        )
+        R_d, length = _solution(robot, L_t, R_star, e.lam, e.w, e.length)
+        errors = length - L_t
+        residual = jnp.sqrt(jnp.mean(errors * errors))
+        cond = _condition(e.jac)
+        # The rollout's certificate of the step R_prev -> R_star, from the geometries the
+        # solver already has at both ends.
+        Rs = jnp.stack([R_prev, R_star])
+        gs = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), g_prev, e.geom)
+        cert = _certificate(robot_ng, Rs, gs, s)
+        new_ok = e.valid & s.ok & ~e.ambiguous & cert
+        n = jnp.where(e.lam == 0, 0, jnp.floor(e.w / (2 * math.pi)).astype(jnp.int32))
+        new_s = WrapState(e.lam, n, e.w, new_ok)
+        ambiguous = s.ok & ~new_ok
+        conv = stationary & (jax.lax.stop_gradient(residual) <= rtol_t) & jnp.all(new_ok)
+        out = (R_d, residual, conv, it, cond, e.lam, n, e.w, new_ok, ambiguous)
+        return (new_s, R_star, R_prev, e.geom), out
+
+    (state_T, *_), ys = jax.lax.scan(body, (s0, R0, R0, g0), (L, rtol_all))
     return state_T, TrackOutput(*ys)
 
 

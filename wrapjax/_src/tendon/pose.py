@@ -1,0 +1,944 @@
+"""Joint coordinates from measured tendon lengths (general MJCF `Model`s, issue 10 item 5).
+
+The inverse of `tendon_rollout`: given measured lengths `L (ntendon,)` of a model's spatial
+tendons and a wrap state, find the configuration `q (nq,)` whose tendon lengths match, by a
+damped Gauss-Newton (Levenberg-Marquardt) iteration in the tangent space (nv): the step
+`delta (nv,)` solves `(J^T J + mu s I) delta = -J^T r` with `J` the tendon Jacobian
+`ten_J = dL/dqvel` (`tendon_jacobian`, jacfwd through `integrate_pos`) and is applied as
+`q <- integrate_pos(q, delta)` (quaternions of ball and free joints stay unit).
+
+Joint ranges (hinge and slide joints with `jnt_limited`) are respected by projection: every
+iterate is clipped into `jnt_range`, and a degree of freedom at a bound whose gradient pushes
+outwards is held there (removed from the step: a projected, active-set Gauss-Newton). The
+estimate flags such dofs in `at_limit`; a measured length that needs a configuration outside
+the range gives a residual above the tolerance, so `converged = False`. Ball and free joints
+are not limited here.
+
+Three layers, as `wrapjax/_src/pose.py` for the link robot:
+
+* `tendon_pose_from_lengths`: one configuration (pure, fixed shapes, `jit`/`vmap`-able; at
+  most `iterations` steps of a `lax.while_loop`);
+* `tendon_track`: a `lax.scan` over length samples, warm-started from the previous estimate,
+  with the wrap state carried exactly as `tendon_rollout` carries it (each sample's state is
+  the rollout step from the previous estimate; a step too coarse for the branch choice is
+  flagged in `ambiguous`, and `ok` stays False for that wrap from then on);
+* `identify_tendon_state`: the start-up problem: every combination of wrap sides (and, for
+  cylinders, revolution counts up to `max_turns`) is solved from several starting
+  configurations, the admissible candidates ranked by residual.
+
+Gradients of the estimate with respect to the lengths and the model's arrays follow from the
+implicit function theorem at the solution (`jax.lax.custom_root` on the stationarity condition
+of the least-squares cost, with the wrap state and the active bounds held), not from
+differentiating through the iterations.
+
+Only the public tendon/tree functions are used: `tendon_rollout`, `tendon_state`,
+`tendon_lengths`, `tendon_jacobian`, `integrate_pos`.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wrapjax._src.kernels.surface import WrapSegmentState
+from wrapjax._src.numerics import (
+    POSE_DAMPING_INIT,
+    POSE_DAMPING_MAX,
+    POSE_DAMPING_MIN,
+    POSE_STEP_TOL_FACTOR,
+)
+from wrapjax._src.tendon.paths import tendon_jacobian, tendon_lengths
+from wrapjax._src.tendon.rollout import (
+    DEFAULT_MAX_STEP_RAD,
+    TendonState,
+    tendon_rollout,
+    tendon_state,
+)
+from wrapjax._src.tree.kinematics import integrate_pos
+from wrapjax._src.tree.model import Model
+
+__all__ = [
+    "TendonPoseEstimate",
+    "TendonTrackOutput",
+    "TendonStateCandidate",
+    "TendonStateIdentification",
+    "TendonPoseInputError",
+    "tendon_pose_from_lengths",
+    "tendon_track",
+    "identify_tendon_state",
+]
+
+DEFAULT_ITERATIONS = 30
+# Largest step of one iteration, in tangent-space norm (rad for hinges, length unit for slides).
+MAX_STEP = 0.5
+# Default cap on the number of wrap-state combinations `identify_tendon_state` enumerates.
+MAX_COMBINATIONS = 4096
+
+
+class TendonPoseInputError(ValueError):
+    """Bad input to the tendon pose estimator; names the argument (`.key`) and, where one is
+    at fault, the tendon (`.tendon`, 0-based; messages say `tendon {tendon + 1}`)."""
+
+    def __init__(self, message: str, *, key: str | None = None, tendon: int | None = None):
+        super().__init__(message)
+        self.key = key
+        self.tendon = tendon
+
+
+class TendonPoseEstimate(NamedTuple):
+    """The configuration that reproduces measured tendon lengths, with its quality.
+
+    Attributes:
+        q: (nq,) qpos (differentiable w.r.t. the lengths and the model's arrays).
+        residual: () RMS of the length errors `model - measured`, length unit.
+        errors: (ntendon,) length errors `model - measured` at `q`, length unit.
+        iterations: () int32 iterations used.
+        converged: () bool: a stationary point was reached, the residual is within
+            `residual_tol` and every tendon's path is valid there.
+        condition: () ratio of the largest to the smallest singular value of `ten_J`
+            (ntendon, nv) at `q`; inf where it is rank deficient (fewer tendons than dofs, or
+            a dof that no tendon crosses: see `observable`).
+        observable: (nv,) bool: the dof moves some tendon (its column of `ten_J` is not
+            negligible, `> sqrt(eps)` times the largest column). An unobservable dof keeps its
+            starting value; its variance is inf.
+        at_limit: (nv,) bool: the dof is held at a bound of its joint range.
+        covariance: (nv, nv) covariance of the tangent-space error `e`, `q = q_true (+) e`,
+            for independent length noise of standard deviation `length_std` (per unit variance
+            when None): `s^2 (J^T J)^-1` over the observable dofs; inf on the diagonal of an
+            unobservable dof (0 off it).
+        side, turns, angle: (nwrap,) the wrap state at `q` (`TendonState` fields).
+        ok: (nwrap,) bool, the wrap's history is trustworthy (transitions mode: the step from
+            the guess was certified as in `tendon_rollout`).
+        valid: (ntendon,) bool, each tendon's path is admitted at `q` (and trustworthy).
+    """
+
+    q: jax.Array
+    residual: jax.Array
+    errors: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+    condition: jax.Array
+    observable: jax.Array
+    at_limit: jax.Array
+    covariance: jax.Array
+    side: jax.Array
+    turns: jax.Array
+    angle: jax.Array
+    ok: jax.Array
+    valid: jax.Array
+
+    @property
+    def state(self) -> TendonState:
+        """The wrap state at `q` as a `TendonState` (to start a `tendon_track` from)."""
+        return TendonState(self.side, self.turns, self.angle, self.ok)
+
+
+class TendonTrackOutput(NamedTuple):
+    """Per-sample estimates along T length samples (nq, nv, ntendon, nwrap as the model).
+
+    Attributes:
+        q: (T, nq) estimated qpos.
+        residual: (T,) RMS length error, length unit.
+        converged: (T,) bool (see `TendonPoseEstimate.converged`).
+        iterations: (T,) int32.
+        condition: (T,) condition number of `ten_J`.
+        at_limit: (T, nv) bool, dofs held at a joint-range bound.
+        side, turns, angle, ok: (T, nwrap) the carried wrap state (as `tendon_rollout`'s).
+        valid: (T, ntendon) bool, as `tendon_rollout`'s `valid`.
+        ambiguous: (T, nwrap) bool: the step into this sample could not be certified (the
+            first sample where `ok` falls).
+    """
+
+    q: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+    condition: jax.Array
+    at_limit: jax.Array
+    side: jax.Array
+    turns: jax.Array
+    angle: jax.Array
+    ok: jax.Array
+    valid: jax.Array
+    ambiguous: jax.Array
+
+
+# --------------------------------------------------------------------------------------------
+# The length model at one configuration for a state rule
+
+
+class _Eval(NamedTuple):
+    length: jax.Array  # (ntendon,)
+    jac: jax.Array  # (ntendon, nv)
+    state: WrapSegmentState  # (nwrap,) fields
+    valid: jax.Array  # (ntendon,)
+
+
+def _evaluate(model: Model, q, q_ref, s_ref: WrapSegmentState, transitions: bool, max_step_rad):
+    """Lengths, `ten_J` and the wrap state at q.
+
+    transitions=True: the state at q is the `tendon_rollout` step from `s_ref` (the state at
+    `q_ref`) to q. transitions=False: `s_ref` is held (each wrap on its side, on the branch of
+    its angle nearest `s_ref.angle`).
+    """
+    if transitions:
+        _, out = tendon_rollout(
+            model, jnp.stack([q_ref, q]), TendonState(*s_ref), max_step_rad=max_step_rad
+        )
+        st = WrapSegmentState(out.side[1], out.turns[1], out.angle[1], out.ok[1])
+        return _Eval(out.length[1], out.jacobian[1], st, out.valid[1])
+    tl = tendon_lengths(model, q, s_ref)
+    J = tendon_jacobian(model, q, s_ref)
+    angle = jax.lax.stop_gradient(tl.wrap_angle)
+    turns = jnp.floor(angle / (2 * math.pi)).astype(jnp.int32)
+    turns = jnp.where(s_ref.side == 0, 0, turns)
+    st = WrapSegmentState(s_ref.side, turns, angle, s_ref.ok)
+    return _Eval(tl.length, J, st, tl.valid & _tendon_ok(model, s_ref.ok))
+
+
+def _tendon_ok(model: Model, wrap_ok):
+    """(ntendon,) all wraps of each tendon ok."""
+    ok = jnp.ones((model.ntendon,), jnp.int32)
+    if model.nwrap:
+        ten = jnp.asarray(np.asarray([w.tendon for w in model.wrap_segments], np.int32))
+        ok = ok.at[ten].min(wrap_ok.astype(jnp.int32))
+    return ok.astype(bool)
+
+
+class _Limits(NamedTuple):
+    qadr: np.ndarray  # (k,) qpos index of each limited hinge/slide
+    dadr: np.ndarray  # (k,) dof index
+    jnt: np.ndarray  # (k,) joint index
+
+
+def _limits(model: Model) -> _Limits:
+    js = [
+        j
+        for j in range(model.njnt)
+        if model.jnt_limited[j] and model.jnt_type[j] in ("hinge", "slide")
+    ]
+    return _Limits(
+        np.asarray([model.jnt_qposadr[j] for j in js], np.int64),
+        np.asarray([model.jnt_dofadr[j] for j in js], np.int64),
+        np.asarray(js, np.int64),
+    )
+
+
+def _clip(model: Model, lim: _Limits, q):
+    if lim.jnt.size == 0:
+        return q
+    rng = model.jnt_range[lim.jnt]
+    return q.at[lim.qadr].set(jnp.clip(q[lim.qadr], rng[:, 0], rng[:, 1]))
+
+
+def _pinned(model: Model, lim: _Limits, q, grad, tol):
+    """(nv,) dofs at a bound whose cost gradient points outwards (held there)."""
+    nv = model.nv
+    pin = jnp.zeros((nv,), bool)
+    if lim.jnt.size == 0:
+        return pin
+    rng = model.jnt_range[lim.jnt]
+    x = q[lim.qadr]
+    g = grad[lim.dadr]
+    lo = (x <= rng[:, 0] + tol) & (g > 0)
+    hi = (x >= rng[:, 1] - tol) & (g < 0)
+    return pin.at[lim.dadr].set(lo | hi)
+
+
+def _lm_solve(model, L_meas, q0, q_ref, s_ref, transitions, max_step_rad, iterations, xtol):
+    """Projected Levenberg-Marquardt in the tangent space; returns (q, _Eval, iterations,
+    stationary, pinned)."""
+    dtype = L_meas.dtype
+    nv = model.nv
+    lim = _limits(model)
+    e0 = _evaluate(model, q0, q_ref, s_ref, transitions, max_step_rad)
+    big = jnp.asarray(jnp.finfo(dtype).max / 4, dtype)
+    eye = jnp.eye(nv, dtype=dtype)
+    eps = jnp.finfo(dtype).eps
+    tiny = jnp.finfo(dtype).tiny
+    floor = (8.0 * eps * jnp.maximum(1.0, jnp.max(jnp.abs(L_meas)))) ** 2 * L_meas.shape[0]
+    qtol = 16.0 * eps * jnp.maximum(1.0, jnp.max(jnp.abs(model.jnt_range)))
+
+    def cost_of(e):
+        r = e.length - L_meas
+        c = jnp.sum(r * r)
+        return jnp.where(jnp.isfinite(c), c, big)
+
+    def gn_test(q, e, cost):
+        r = e.length - L_meas
+        grad = e.jac.T @ r
+        pin = _pinned(model, lim, q, grad, qtol)
+        free = (~pin).astype(dtype)
+        J = e.jac * free[None, :]
+        H = J.T @ J
+        g = free * grad
+        scale = jnp.trace(H) / nv + tiny
+        gn = jnp.linalg.solve(H + (eps * scale) * eye + jnp.diag(1.0 - free), g)
+        rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
+        stationary = (jnp.linalg.norm(gn) <= xtol) | (cost <= floor)
+        stationary = stationary | (0.5 * jnp.dot(g, gn) <= rounding)
+        return stationary, H, g, scale, free, pin
+
+    def body(c):
+        q, e, cost, mu, done, it = c
+        stationary, H, g, scale, free, _ = gn_test(q, e, cost)
+        stationary = stationary | (mu >= POSE_DAMPING_MAX)
+        delta = -jnp.linalg.solve(H + (mu * scale) * eye + jnp.diag(1.0 - free), g)
+        dn = jnp.linalg.norm(delta)
+        delta = delta * jnp.minimum(1.0, MAX_STEP / jnp.maximum(dn, tiny))
+        qc = _clip(model, lim, integrate_pos(model, q, delta))
+        ec = _evaluate(model, qc, q_ref, s_ref, transitions, max_step_rad)
+        costc = cost_of(ec)
+        accept = (costc <= cost) & ~done
+        q = jnp.where(accept, qc, q)
+        e = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), ec, e)
+        cost = jnp.where(accept, costc, cost)
+        mu = jnp.where(done, mu, jnp.where(accept, mu * 0.1, mu * 10.0))
+        mu = jnp.clip(mu, POSE_DAMPING_MIN, POSE_DAMPING_MAX)
+        it = it + (~done).astype(jnp.int32)
+        return q, e, cost, mu, done | stationary, it
+
+    init = (
+        q0,
+        e0,
+        cost_of(e0),
+        jnp.asarray(POSE_DAMPING_INIT, dtype),
+        jnp.asarray(False),
+        jnp.asarray(0, jnp.int32),
+    )
+    q, e, cost, mu, done, it = jax.lax.while_loop(
+        lambda c: (~c[4]) & (c[5] < iterations), body, init
+    )
+    stationary, _, _, _, _, pin = gn_test(q, e, cost)
+    return q, e, it, done | stationary, pin
+
+
+def _implicit_q(model: Model, L_meas, q_star, state: WrapSegmentState, pinned):
+    """q_star with the gradient of the least-squares solution (implicit function theorem):
+    the root `delta = 0` of `free * grad_delta 1/2 |L(q* (+) delta) - L|^2 + pinned * delta`,
+    the wrap state and the active bounds held."""
+    q_star = jax.lax.stop_gradient(q_star)
+    state = jax.lax.stop_gradient(state)
+    free = (~jax.lax.stop_gradient(pinned)).astype(q_star.dtype)
+
+    def cost(delta):
+        length = tendon_lengths(model, integrate_pos(model, q_star, free * delta), state).length
+        r = length - L_meas
+        return 0.5 * jnp.sum(r * r)
+
+    def f(delta):
+        return free * jax.grad(cost)(delta) + (1.0 - free) * delta
+
+    def solve(_f, x0):
+        return jnp.zeros_like(x0)
+
+    def tangent_solve(g, y):
+        A = jax.jacfwd(g)(y)
+        reg = jnp.finfo(y.dtype).eps * (jnp.trace(A) + 1.0)
+        return jnp.linalg.solve(A + reg * jnp.eye(y.shape[0], dtype=y.dtype), y)
+
+    delta = jax.lax.custom_root(f, jnp.zeros(model.nv, q_star.dtype), solve, tangent_solve)
+    return integrate_pos(model, q_star, delta)
+
+
+def _covariance(J, length_std):
+    """(cov (nv, nv), condition, observable (nv,)) of the Jacobian J (ntendon, nv)."""
+    dtype = J.dtype
+    nt, nv = J.shape
+    col = jnp.sqrt(jnp.sum(J * J, axis=0))
+    observable = col > math.sqrt(float(jnp.finfo(dtype).eps)) * jnp.maximum(jnp.max(col), 1e-300)
+    obs = observable.astype(dtype)
+    Jo = J * obs[None, :]
+    H = Jo.T @ Jo + jnp.diag(1.0 - obs)
+    cov = jnp.linalg.inv(H)
+    inf = jnp.asarray(jnp.inf, dtype)
+    both = observable[:, None] & observable[None, :]
+    cov = jnp.where(both, cov, jnp.where(jnp.eye(nv, dtype=bool), inf, 0.0))
+    if length_std is not None:
+        cov = cov * jnp.asarray(length_std, dtype) ** 2
+    s = jnp.linalg.svd(J, compute_uv=False)
+    if nt < nv:
+        cond = inf
+    else:
+        cond = jnp.where(s[-1] > 0, s[0] / jnp.where(s[-1] > 0, s[-1], 1.0), inf)
+    return cov, jnp.asarray(cond, dtype), observable
+
+
+def _estimate(
+    model,
+    L_meas,
+    q_guess,
+    q_ref,
+    s_ref,
+    *,
+    transitions,
+    max_step_rad,
+    iterations,
+    residual_tol,
+    length_std,
+    xtol,
+):
+    """The traced core of `tendon_pose_from_lengths` (inputs already checked and cast)."""
+    model_ng = jax.lax.stop_gradient(model)
+    q, e, it, stationary, pin = _lm_solve(
+        model_ng,
+        jax.lax.stop_gradient(L_meas),
+        jax.lax.stop_gradient(q_guess),
+        jax.lax.stop_gradient(q_ref),
+        s_ref,
+        transitions,
+        max_step_rad,
+        iterations,
+        xtol,
+    )
+    q_d = _implicit_q(model, L_meas, q, e.state, pin)
+    length = tendon_lengths(model, q_d, jax.lax.stop_gradient(e.state)).length
+    errors = length - L_meas
+    residual = jnp.sqrt(jnp.mean(errors * errors))
+    cov, cond, observable = _covariance(e.jac, length_std)
+    valid = e.valid
+    converged = stationary & (jax.lax.stop_gradient(residual) <= residual_tol) & jnp.all(valid)
+    st = e.state
+    return TendonPoseEstimate(
+        q_d,
+        residual,
+        errors,
+        it,
+        converged,
+        cond,
+        observable,
+        pin,
+        cov,
+        st.side,
+        st.turns,
+        st.angle,
+        st.ok,
+        valid,
+    ), stationary
+
+
+# --------------------------------------------------------------------------------------------
+# Input checks (before tracing)
+
+
+def _check_model(model) -> None:
+    if not isinstance(model, Model):
+        raise TendonPoseInputError(
+            f"model: expected a wrapjax.Model, got {type(model).__name__}", key="model"
+        )
+    if model.ntendon == 0:
+        raise TendonPoseInputError("model: the model has no tendons", key="model")
+
+
+def _check_lengths(model: Model, lengths: Any, name: str, ndim: int) -> None:
+    nt = model.ntendon
+    shape = np.shape(lengths)
+    want = "(ntendon,)" if ndim == 1 else "(T, ntendon)"
+    if len(shape) != ndim or shape[-1] != nt or (ndim == 2 and shape[0] < 1):
+        raise TendonPoseInputError(
+            f"{name}: expected shape {want} with ntendon = {nt}, got {shape}", key=name
+        )
+    if isinstance(lengths, jax.core.Tracer):
+        return
+    arr = np.asarray(lengths, dtype=np.float64)
+    for bad, what in ((~np.isfinite(arr), "non-finite length"), (arr <= 0, "length <= 0")):
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            t = int(idx[-1])
+            where = model.tendon_label(t) + (f", sample {int(idx[0])}" if ndim == 2 else "")
+            raise TendonPoseInputError(
+                f"{name}: {what}: {arr[tuple(idx)]!r} ({where})", key=name, tendon=t
+            )
+
+
+def _check_q(model: Model, q: Any, name: str) -> None:
+    shape = np.shape(q)
+    if shape != (model.nq,):
+        raise TendonPoseInputError(f"{name}: expected shape ({model.nq},), got {shape}", key=name)
+    if isinstance(q, jax.core.Tracer):
+        return
+    arr = np.asarray(q, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        i = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise TendonPoseInputError(f"{name}: non-finite value at qpos index {i}", key=name)
+    for j, t in enumerate(model.jnt_type):
+        if t in ("ball", "free"):
+            a = model.jnt_qposadr[j] + (3 if t == "free" else 0)
+            nrm = float(np.linalg.norm(arr[a : a + 4]))
+            if abs(nrm - 1.0) > 1e-6:
+                raise TendonPoseInputError(
+                    f"{name}: the quaternion of joint {model.jnt_names[j]!r} (qpos {a}..{a + 3}) "
+                    f"has norm {nrm:.9g}, expected 1",
+                    key=name,
+                )
+
+
+def _check_state(model: Model, state, name: str) -> None:
+    if not isinstance(state, TendonState | WrapSegmentState):
+        raise TendonPoseInputError(
+            f"{name}: expected a wrapjax.TendonState, got {type(state).__name__}", key=name
+        )
+    for f in TendonState._fields:
+        shp = np.shape(getattr(state, f))
+        if shp != (model.nwrap,):
+            raise TendonPoseInputError(
+                f"{name}.{f}: expected shape ({model.nwrap},) (one entry per wrap), got {shp}",
+                key=name,
+            )
+
+
+def _check_options(iterations, residual_tol, length_std) -> None:
+    if not isinstance(iterations, int) or iterations < 1:
+        raise TendonPoseInputError(
+            f"iterations: expected an integer >= 1, got {iterations!r}", key="iterations"
+        )
+    for name, v in (("residual_tol", residual_tol), ("length_std", length_std)):
+        if v is not None and not isinstance(v, jax.core.Tracer):
+            fv = float(v)
+            if not math.isfinite(fv) or fv < 0:
+                raise TendonPoseInputError(
+                    f"{name}: expected a finite value >= 0, got {v!r}", key=name
+                )
+
+
+def _tolerances(dtype, L, residual_tol, length_std):
+    """(xtol, residual_tol per row of L (..., ntendon))."""
+    eps = float(jnp.finfo(dtype).eps)
+    xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)
+    if residual_tol is None:
+        rtol = math.sqrt(eps) * jnp.maximum(1.0, jnp.max(jnp.abs(L), axis=-1))
+        if length_std is not None:
+            rtol = rtol + 3.0 * length_std
+    else:
+        rtol = jnp.broadcast_to(jnp.asarray(residual_tol, dtype), L.shape[:-1])
+    return xtol, rtol
+
+
+def _gradient_free_state(state, dtype) -> WrapSegmentState:
+    return jax.lax.stop_gradient(
+        WrapSegmentState(
+            jnp.asarray(state.side, jnp.int32),
+            jnp.asarray(state.turns, jnp.int32),
+            jnp.asarray(state.angle, dtype),
+            jnp.asarray(state.ok, bool),
+        )
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+
+
+def tendon_pose_from_lengths(
+    model: Model,
+    lengths: Any,
+    state: TendonState,
+    q_guess: Any,
+    *,
+    transitions: bool = True,
+    iterations: int = DEFAULT_ITERATIONS,
+    residual_tol: Any = None,
+    length_std: Any = None,
+    max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+) -> TendonPoseEstimate:
+    """The configuration q whose tendon lengths match `lengths`, from a wrap state and a guess.
+
+    Projected Levenberg-Marquardt in the tangent space (module docstring), at most `iterations`
+    steps (fixed shapes: works under `jit` and `vmap`).
+
+    * `transitions=True` (default): `state` is the wrap state at `q_guess` (e.g. the previous
+      sample's); the state at each iterate is the `tendon_rollout` step from there, so wraps
+      that start, end or change branch between guess and solution are followed, and a step too
+      coarse to certify is flagged (`ok` False, `converged` False).
+    * `transitions=False`: `state` is held (each wrap keeps its side, on the branch of its angle
+      nearest `state.angle`): the state describes the solution itself.
+
+    Args:
+        model: the model (`wrapjax.load_mjcf`).
+        lengths: (ntendon,) measured tendon lengths, length unit, > 0.
+        state: a `TendonState` (nwrap,) (see above).
+        q_guess: (nq,) starting qpos (clipped into the joint ranges).
+        transitions: see above (static).
+        iterations: iteration budget (static, >= 1).
+        residual_tol: largest RMS length error counted as converged (default
+            `sqrt(eps) max(1, max L)`, plus `3 length_std` when `length_std` is given).
+        length_std: standard deviation of the length noise, for the covariance.
+        max_step_rad: see `tendon_rollout`.
+
+    Returns:
+        A `TendonPoseEstimate`. Unreachable or inconsistent lengths give `converged = False`
+        with finite values. `q` is differentiable w.r.t. `lengths` and the model's arrays.
+
+    Raises:
+        TendonPoseInputError: (a ValueError) on wrong shapes, non-finite or non-positive
+            lengths, a bad guess or state, or bad options, before tracing; names the argument.
+    """
+    _check_model(model)
+    _check_lengths(model, lengths, "lengths", 1)
+    _check_state(model, state, "state")
+    _check_q(model, q_guess, "q_guess")
+    _check_options(iterations, residual_tol, length_std)
+    dtype = model.body_pos.dtype
+    L = jnp.asarray(lengths, dtype)
+    q0 = jnp.asarray(q_guess, dtype)
+    ref = _gradient_free_state(state, dtype)
+    xtol, rtol = _tolerances(dtype, L, residual_tol, length_std)
+    q_start = _clip(jax.lax.stop_gradient(model), _limits(model), q0)
+    est, _ = _estimate(
+        model,
+        L,
+        q_start,
+        q0,
+        ref,
+        transitions=transitions,
+        max_step_rad=max_step_rad,
+        iterations=iterations,
+        residual_tol=rtol,
+        length_std=length_std,
+        xtol=xtol,
+    )
+    return est
+
+
+def tendon_track(
+    model: Model,
+    L: Any,
+    state0: TendonState,
+    q0: Any,
+    *,
+    iterations: int = DEFAULT_ITERATIONS,
+    residual_tol: Any = None,
+    length_std: Any = None,
+    max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+) -> tuple[TendonState, TendonTrackOutput]:
+    """Configurations along a sequence of tendon-length samples, carrying the wrap state.
+
+    A `lax.scan` over samples: sample `t` is solved by `tendon_pose_from_lengths(...,
+    transitions=True)` from the previous estimate (sample 0: from `q0`, where `state0` holds,
+    e.g. `tendon_state(model, q0)`), so the wrap state is carried with exactly
+    `tendon_rollout`'s rules: along the estimates, `out.side`, `out.turns` are those of
+    `tendon_rollout(model, out.q, state0)`. Works under `jit` and `vmap`; the estimates are
+    differentiable (per sample, implicit function theorem; the carried state and the warm
+    start carry no gradient).
+
+    Args:
+        model: the model.
+        L: (T, ntendon) measured lengths, one sample a row, length unit.
+        state0: the `TendonState` at `q0`.
+        q0: (nq,) qpos at (or just before) the first sample.
+        iterations, residual_tol, length_std, max_step_rad: see `tendon_pose_from_lengths`.
+
+    Returns:
+        `(state_T, out)`: the state after the last sample and the `TendonTrackOutput`.
+
+    Raises:
+        TendonPoseInputError: on bad input (named), before tracing.
+    """
+    _check_model(model)
+    _check_lengths(model, L, "L", 2)
+    _check_state(model, state0, "state0")
+    _check_q(model, q0, "q0")
+    _check_options(iterations, residual_tol, length_std)
+    dtype = model.body_pos.dtype
+    L = jnp.asarray(L, dtype)
+    q0 = jnp.asarray(q0, dtype)
+    s0 = _gradient_free_state(state0, dtype)
+    xtol, rtol_all = _tolerances(dtype, L, residual_tol, length_std)
+    model_ng = jax.lax.stop_gradient(model)
+    lim = _limits(model)
+
+    def body(carry, xs):
+        s, q_prev = carry
+        L_t, rtol_t = xs
+        est, _ = _estimate(
+            model,
+            L_t,
+            _clip(model_ng, lim, q_prev),
+            q_prev,
+            s,
+            transitions=True,
+            max_step_rad=max_step_rad,
+            iterations=iterations,
+            residual_tol=rtol_t,
+            length_std=length_std,
+            xtol=xtol,
+        )
+        new_s = WrapSegmentState(est.side, est.turns, jax.lax.stop_gradient(est.angle), est.ok)
+        ambiguous = s.ok & ~est.ok
+        out = (est.q, est.residual, est.converged, est.iterations, est.condition, est.at_limit)
+        out += (est.side, est.turns, est.angle, est.ok, est.valid, ambiguous)
+        return (new_s, jax.lax.stop_gradient(est.q)), out
+
+    (state_T, _), ys = jax.lax.scan(body, (s0, q0), (L, rtol_all))
+    return TendonState(*state_T), TendonTrackOutput(*ys)
+
+
+# --------------------------------------------------------------------------------------------
+# Start-up identification
+
+
+class TendonStateCandidate(NamedTuple):
+    """One wrap state and configuration that (more or less) reproduces the lengths.
+
+    Attributes:
+        state: the `TendonState` (nwrap,) at `q` (side, turns, angle; ok True), ready to start
+            `tendon_track` from `q`.
+        q: (nq,) qpos.
+        residual: RMS length error, length unit.
+        fits: the residual is within the tolerance (the lengths cannot reject this one).
+        condition: condition number of `ten_J` at `q`.
+    """
+
+    state: TendonState
+    q: np.ndarray
+    residual: float
+    fits: bool
+    condition: float
+
+
+class TendonStateIdentification(NamedTuple):
+    """Result of `identify_tendon_state`.
+
+    Attributes:
+        candidates: tuple of `TendonStateCandidate`, best (smallest residual) first; distinct
+            (side, turns, q) only.
+        indistinguishable: how many leading candidates fit the lengths: 1 = identified from
+            the lengths alone, more = the lengths cannot tell them apart (a known motion can:
+            track each over the next samples), 0 = none fits.
+        statement: a plain-language summary.
+        combinations: how many wrap-state combinations were solved.
+    """
+
+    candidates: tuple
+    indistinguishable: int
+    statement: str
+    combinations: int
+
+
+def _wrap_options(model: Model, max_turns: int, wraps) -> list[list[tuple[int, int]]]:
+    """Per wrap: the (side, turns) values enumerated ([] = MuJoCo's memoryless choice)."""
+    out = []
+    for k, w in enumerate(model.wrap_segments):
+        if k not in wraps:
+            out.append([])
+            continue
+        turns = range(max_turns + 1) if model.wrap_type[w.surface] == "cylinder" else range(1)
+        out.append([(0, 0)] + [(s, t) for s in (1, -1) for t in turns])
+    return out
+
+
+def _default_starts(model: Model, per_dof: int) -> np.ndarray:
+    """(K, nq) starts: a grid of `per_dof` values over each limited hinge/slide's range (its
+    interior), qpos0 elsewhere."""
+    q0 = np.asarray(model.qpos0, np.float64)
+    axes = []
+    for j in range(model.njnt):
+        if model.jnt_type[j] in ("hinge", "slide") and model.jnt_limited[j]:
+            lo, hi = np.asarray(model.jnt_range[j], np.float64)
+            vals = lo + (hi - lo) * (np.arange(per_dof) + 0.5) / per_dof
+            axes.append((model.jnt_qposadr[j], vals))
+    if not axes:
+        return q0[None]
+    out = []
+    for combo in itertools.product(*[v for _, v in axes]):
+        q = q0.copy()
+        for (adr, _), v in zip(axes, combo, strict=True):
+            q[adr] = v
+        out.append(q)
+    return np.stack(out)
+
+
+@functools.partial(jax.jit, static_argnames=("iterations", "xtol"))
+def _identify_batch(model, L, sides, turns, enum, starts, rtol, length_std, *, iterations, xtol):
+    """Every combination (B,) from every start (K,): estimates of (B, K, ...), stationary,
+    and whether the state is a fixed point of a zero-length rollout step (admissible)."""
+    dtype = L.dtype
+
+    def one(side, turn, q_s):
+        mem = tendon_state(model, q_s)
+        sd = jnp.where(enum, side, mem.side)
+        tn = jnp.where(enum, turn, mem.turns)
+        # Angle in the middle of the branch window [2 pi turns, 2 pi (turns + 1)).
+        ang = jnp.where(enum, 2 * math.pi * tn + math.pi, mem.angle).astype(dtype)
+        ang = jnp.where(sd == 0, 0.0, ang)
+        s = WrapSegmentState(sd, tn, ang, jnp.ones(sd.shape, bool))
+        est, stat = _estimate(
+            model,
+            L,
+            q_s,
+            q_s,
+            s,
+            transitions=False,
+            max_step_rad=DEFAULT_MAX_STEP_RAD,
+            iterations=iterations,
+            residual_tol=rtol,
+            length_std=length_std,
+            xtol=xtol,
+        )
+        # Admissible: a zero step of the carried rule keeps the state (a straight segment that
+        # cuts its surface would enter a wrap, a wrap past its tangent points would release).
+        st_est = TendonState(est.side, est.turns, est.angle, jnp.ones(sd.shape, bool))
+        _, out = tendon_rollout(model, jnp.stack([est.q, est.q]), st_est, max_step_rad=4 * math.pi)
+        same = jnp.all(out.side[1] == est.side) & jnp.all(out.turns[1] == est.turns)
+        return est, stat, same
+
+    return jax.vmap(jax.vmap(one, in_axes=(None, None, 0)), in_axes=(0, 0, None))(
+        sides, turns, starts
+    )
+
+
+def identify_tendon_state(
+    model: Model,
+    lengths: Any,
+    *,
+    max_turns: int = 0,
+    wraps: Any = None,
+    starts: Any = None,
+    starts_per_dof: int = 3,
+    iterations: int = 40,
+    residual_tol: Any = None,
+    length_std: Any = None,
+    max_combinations: int = MAX_COMBINATIONS,
+    max_candidates: int = 20,
+    dedupe: float = 1e-6,
+) -> TendonStateIdentification:
+    """The wrap state and configuration from lengths alone (the model just switched on).
+
+    Every combination of the enumerated wraps' states (side in {0, +1, -1}; cylinders also
+    `turns` in 0..`max_turns`; the other wraps take MuJoCo's memoryless choice at each start)
+    is solved by `tendon_pose_from_lengths(..., transitions=False)` from every start.
+    Candidates whose paths are valid and admissible (a zero step of `tendon_rollout`'s rule
+    keeps the state: no straight segment through its surface, no wrap past its tangent points)
+    are kept, identical ones (same side, turns, and q within `dedupe`) merged, and the rest
+    ranked by residual. Those that fit within the tolerance cannot be told apart by the lengths
+    (`indistinguishable`).
+
+    Args:
+        model: the model.
+        lengths: (ntendon,) measured lengths.
+        max_turns: largest revolution count enumerated per cylinder wrap.
+        wraps: indices (0-based, model wrap order) of the wraps to enumerate (default all).
+        starts: optional (K, nq) starting qpos; default a grid of `starts_per_dof` values over
+            each limited hinge/slide joint's range, qpos0 elsewhere.
+        iterations: iteration budget per solve.
+        residual_tol, length_std: see `tendon_pose_from_lengths`.
+        max_combinations: the largest number of combinations accepted (each solved from every
+            start); above it a `TendonPoseInputError` names the count and how to reduce it.
+        max_candidates: how many ranked candidates to return at most.
+        dedupe: tangent-space distance below which two candidates of the same state are one.
+
+    Returns:
+        A `TendonStateIdentification`. Runs eagerly (a jitted, vmapped batch of solves).
+    """
+    _check_model(model)
+    _check_lengths(model, lengths, "lengths", 1)
+    _check_options(iterations, residual_tol, length_std)
+    if not isinstance(max_turns, int) or max_turns < 0:
+        raise TendonPoseInputError(
+            f"max_turns: expected an integer >= 0, got {max_turns!r}", key="max_turns"
+        )
+    nw = model.nwrap
+    if wraps is None:
+        wraps = list(range(nw))
+    wraps = [int(k) for k in wraps]
+    for k in wraps:
+        if not 0 <= k < nw:
+            raise TendonPoseInputError(
+                f"wraps: index {k} outside [0, {nw}) (the model has {nw} wraps)", key="wraps"
+            )
+    opts = _wrap_options(model, max_turns, set(wraps))
+    count = math.prod(len(o) for o in opts if o)
+    if count > max_combinations:
+        raise TendonPoseInputError(
+            f"identify_tendon_state: {count} wrap-state combinations ({len(wraps)} wraps "
+            f"enumerated, max_turns = {max_turns}) exceed max_combinations = {max_combinations}; "
+            "enumerate fewer wraps (wraps=[...], the others take MuJoCo's choice) or raise "
+            "max_combinations",
+            key="max_combinations",
+        )
+    if starts is None:
+        starts = _default_starts(model, int(starts_per_dof))
+    starts = np.asarray(starts, np.float64)
+    if starts.ndim != 2 or starts.shape[1] != model.nq:
+        raise TendonPoseInputError(
+            f"starts: expected shape (K, {model.nq}), got {starts.shape}", key="starts"
+        )
+    for k in range(len(starts)):
+        _check_q(model, starts[k], f"starts[{k}]")
+    sides = np.zeros((count, nw), np.int32)
+    turns = np.zeros((count, nw), np.int32)
+    enum_idx = [k for k in range(nw) if opts[k]]
+    for b, combo in enumerate(itertools.product(*[opts[k] for k in enum_idx])):
+        for k, (s, t) in zip(enum_idx, combo, strict=True):
+            sides[b, k], turns[b, k] = s, t
+    enum = np.zeros(nw, bool)
+    enum[enum_idx] = True
+    dtype = model.body_pos.dtype
+    L = jnp.asarray(lengths, dtype)
+    xtol, rtol = _tolerances(dtype, L, residual_tol, length_std)
+    est, stationary, same = _identify_batch(
+        jax.lax.stop_gradient(model),
+        L,
+        jnp.asarray(sides),
+        jnp.asarray(turns),
+        jnp.asarray(enum),
+        jnp.asarray(starts, dtype),
+        jnp.asarray(rtol, dtype),
+        length_std,
+        iterations=iterations,
+        xtol=xtol,
+    )
+    B, K = count, len(starts)
+    flat = jax.tree_util.tree_map(lambda x: np.asarray(x).reshape((B * K,) + x.shape[2:]), est)
+    stationary = np.asarray(stationary).reshape(B * K)
+    same = np.asarray(same).reshape(B * K)
+    ok = np.all(flat.valid, axis=1) & np.isfinite(flat.residual) & stationary & same
+    order = np.argsort(np.where(ok, flat.residual, np.inf), kind="stable")
+    rtol_f = float(rtol)
+    kept: list[TendonStateCandidate] = []
+    for idx in order:
+        if not ok[idx] or len(kept) >= max_candidates:
+            break
+        side_i, turns_i, q_i = flat.side[idx], flat.turns[idx], flat.q[idx]
+        if any(
+            np.array_equal(c.state.side, side_i)
+            and np.array_equal(c.state.turns, turns_i)
+            and np.max(np.abs(c.q - q_i)) < dedupe
+            for c in kept
+        ):
+            continue
+        res = float(flat.residual[idx])
+        st = TendonState(
+            side_i.astype(np.int32),
+            turns_i.astype(np.int32),
+            flat.angle[idx].astype(np.float64),
+            np.ones(nw, bool),
+        )
+        kept.append(
+            TendonStateCandidate(
+                st, q_i.astype(np.float64), res, bool(res <= rtol_f), float(flat.condition[idx])
+            )
+        )
+    nfit = sum(c.fits for c in kept)
+    if nfit == 0:
+        statement = (
+            f"no enumerated wrap state reproduces the lengths (best RMS error "
+            f"{kept[0].residual:.3g})"
+            if kept
+            else "no enumerated wrap state gives a valid path"
+        )
+    elif nfit == 1:
+        statement = "the wrap state and the configuration are identified from the lengths alone"
+    else:
+        statement = (
+            f"{nfit} candidates reproduce the lengths within {rtol_f:.3g} and cannot be told "
+            "apart from them alone; track each over the next samples (a known motion) to "
+            "separate them"
+        )
+    return TendonStateIdentification(tuple(kept), nfit, statement, count)

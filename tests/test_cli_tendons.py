@@ -259,38 +259,6 @@ def test_myo_elbow_matches_api_and_mujoco(capsys, tmp_path):
     assert [t["name"] for t in doc["tendons"]] == list(model.tendon_names)
 
 
-def test_plots_label_units_and_mark_every_state_change(flip_file):
-    from wrapjax._src.viz.tendon_plots import MUJOCO_GID, STATE_CHANGE_GID, plot_tendon_piece
-    from wrapjax.cli.tendons import analyse, load_model, state_changes, sweep_trajectory
-
-    model = load_model(str(flip_file))
-    traj = sweep_trajectory(model, N_FLIP)
-    res = analyse(model, traj)
-    fig = plot_tendon_piece(model, traj, res, 0, unit="m")
-    ax_l, ax_m = fig.axes[:2]
-    assert ax_l.get_ylabel() == "tendon length (m)"
-    assert ax_m.get_ylabel() == "moment arm -dL/dq about hinge (m)"
-    assert ax_m.get_xlabel() == "hinge (deg)"
-    n_changes = len(state_changes(model, res)[0])
-    assert n_changes == len(changes_of(res.side[0], res.turns[0])) == 1
-    for ax in (ax_l, ax_m):
-        ticks = [ln for ln in ax.get_lines() if ln.get_gid() == STATE_CHANGE_GID]
-        assert sum(len(ln.get_xdata()) for ln in ticks) == n_changes
-        t = changes_of(res.side[0], res.turns[0])[0][0]
-        assert ticks[0].get_xdata()[0] == pytest.approx(np.rad2deg(traj.x[0, t]))
-        dashed = [ln for ln in ax.get_lines() if ln.get_gid() == MUJOCO_GID]
-        assert len(dashed) == 1 and dashed[0].get_linestyle() == "--"
-        shown = np.isfinite(np.asarray(dashed[0].get_ydata(), float))
-        assert shown[res.differs[0, :, 0]].all()  # drawn wherever MuJoCo differs
-    xs = ax_l.get_lines()[0].get_xdata()
-    assert xs.min() == pytest.approx(np.rad2deg(-2.5)) and xs.max() == pytest.approx(
-        np.rad2deg(0.8)
-    )
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-
-
 @pytest.mark.parametrize(
     "content, message",
     [

@@ -17,7 +17,10 @@ Public API (everything else lives in private modules):
 * `wrench_closure`, `wrench_feasible`, `tension_distribution`: per-pose tension tests.
 * `workspace`, `euler_grid`, `tilt_grid`, `OrientationGrid`, `WorkspaceResult`: maps of the
   conventional, wrapping-allowed and recovered workspace.
-* `plot_lengths`, `plot_configuration`, `plot_workspace`: pictures (matplotlib).
+* `sweep_trajectory`, `load_qpos_csv`, `JointTrajectory`, `analyse_tendons`,
+  `TendonAnalysis`, `tendon_state_changes`: tendon lengths and moment arms of a `Model` along
+  joint trajectories, the carried path next to MuJoCo's memoryless one.
+* `plot_lengths`, `plot_configuration`, `plot_workspace`, `plot_tendons`: pictures.
 * `design` (submodule): gradient-based design of anchor points with optax.
 
 Layout (dependencies point one way, top to bottom):
@@ -40,6 +43,8 @@ from wrapjax import design as design
 from wrapjax._src.io.mjcf import load_mjcf as load_mjcf
 from wrapjax._src.io.mjcf_write import mjcf_xml as mjcf_xml
 from wrapjax._src.io.mjcf_write import save_mjcf as save_mjcf
+from wrapjax._src.io.qpos_csv import QposRangeWarning as QposRangeWarning
+from wrapjax._src.io.qpos_csv import load_qpos_csv as load_qpos_csv
 from wrapjax._src.io.robot_toml import LoadedRobot as LoadedRobot
 from wrapjax._src.io.robot_toml import load as load
 from wrapjax._src.io.robot_toml import load_initial as load_initial
@@ -87,6 +92,12 @@ from wrapjax._src.statics.structure import structure_matrix as structure_matrix
 from wrapjax._src.statics.tension import tension_distribution as tension_distribution
 from wrapjax._src.statics.tension import wrench_closure as wrench_closure
 from wrapjax._src.statics.tension import wrench_feasible as wrench_feasible
+from wrapjax._src.tendon.analysis import JointTrajectory as JointTrajectory
+from wrapjax._src.tendon.analysis import TendonAnalysis as TendonAnalysis
+from wrapjax._src.tendon.analysis import TendonStateChange as TendonStateChange
+from wrapjax._src.tendon.analysis import analyse_tendons as analyse_tendons
+from wrapjax._src.tendon.analysis import sweep_trajectory as sweep_trajectory
+from wrapjax._src.tendon.analysis import tendon_state_changes as tendon_state_changes
 from wrapjax._src.tendon.rollout import TendonOutput as TendonOutput
 from wrapjax._src.tendon.rollout import TendonState as TendonState
 from wrapjax._src.tendon.rollout import tendon_rollout as tendon_rollout
@@ -100,6 +111,7 @@ from wrapjax._src.tree.kinematics import body_poses as body_poses
 from wrapjax._src.tree.model import Model as Model
 from wrapjax._src.viz.rollout_plots import plot_configuration as plot_configuration
 from wrapjax._src.viz.rollout_plots import plot_lengths as plot_lengths
+from wrapjax._src.viz.tendon_plots import plot_tendons as plot_tendons
 from wrapjax._src.viz.workspace_plots import plot_workspace_slices as plot_workspace
 from wrapjax._src.workspace.sweep import OrientationGrid as OrientationGrid
 from wrapjax._src.workspace.sweep import WorkspaceResult as WorkspaceResult
@@ -112,23 +124,28 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CableInterference",
+    "JointTrajectory",
     "LinkWeight",
     "LoadedRobot",
     "Model",
     "OrientationGrid",
     "PoseEstimate",
     "PoseInputError",
+    "QposRangeWarning",
     "Robot",
     "RolloutOutput",
     "SeparatingMotion",
     "StateCandidate",
     "StateIdentification",
+    "TendonAnalysis",
     "TendonOutput",
     "TendonState",
+    "TendonStateChange",
     "TrackOutput",
     "Trajectory",
     "WorkspaceResult",
     "WrapState",
+    "analyse_tendons",
     "body_poses",
     "cable_interference",
     "cables_clear_mask",
@@ -145,6 +162,7 @@ __all__ = [
     "load",
     "load_initial",
     "load_mjcf",
+    "load_qpos_csv",
     "load_robot",
     "load_trajectory",
     "load_workspace",
@@ -154,6 +172,7 @@ __all__ = [
     "paper_trajectory",
     "plot_configuration",
     "plot_lengths",
+    "plot_tendons",
     "plot_workspace",
     "pose_from_lengths",
     "pose_kinematics",
@@ -170,8 +189,10 @@ __all__ = [
     "separating_motion",
     "step",
     "structure_matrix",
+    "sweep_trajectory",
     "tendon_rollout",
     "tendon_state",
+    "tendon_state_changes",
     "tendon_wrap_state",
     "tension_distribution",
     "tilt_grid",

@@ -1,6 +1,8 @@
 """Pictures of tendon sweeps: length and moment arm of every tendon against a joint angle.
 
-One figure per piece of a `JointTrajectory` (per swept joint, or the whole file trajectory):
+`plot_tendons(model, traj, res, piece)` draws one piece of a `JointTrajectory` (a swept joint,
+or a whole file trajectory) and returns the figure; `write_tendon_plots` writes one PNG per
+piece (the `wrapjax tendons` command) and closes its figures. In each figure:
 the upper axes the tendon lengths, the lower axes the moment arms (-dL/dq, the biomechanical
 convention, minus MuJoCo's ten_J) about the swept joint (a file trajectory: about the hinge /
 slide joint whose qpos varies most). Carried paths are solid (invalid samples left out); each
@@ -15,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_tendons", "plot_tendon_piece"]
+__all__ = ["MUJOCO_GID", "STATE_CHANGE_GID", "plot_tendons", "write_tendon_plots"]
 
 STATE_CHANGE_GID = "state_change"
 MUJOCO_GID = "mujoco_memoryless"
@@ -50,24 +52,46 @@ def _moment_dof(model, traj, b: int) -> int:
     return model.jnt_dofadr[j] if model.jnt_type[j] in ("hinge", "slide") else -1
 
 
-def plot_tendon_piece(
-    model, traj, res, b: int, path: str | Path | None = None, *, unit: str | None = "m",
-    title: str | None = None,
+def plot_tendons(
+    model, traj, res, piece: int = 0, path: str | Path | None = None, *,
+    unit: str | None = "m", title: str | None = None,
 ):  # fmt: skip
-    """Plots piece `b` of a tendon analysis (see the module doc).
+    """Plots one piece of a tendon analysis: lengths (upper axes) and moment arms (lower).
+
+    Every tendon is one colour (legend: 1-based number and name). Solid: the carried path
+    (invalid samples left out). `|` ticks (gid "state_change"): one per carried wrap-state
+    change, at the first sample in the new state, on the carried curve. Dashed (gid
+    "mujoco_memoryless"): MuJoCo's memoryless path where its state differs from the carried
+    one (widened by one sample either side). The abscissa is the swept joint (hinges in deg,
+    slides in length unit) or the file's time / sample index; the moment arm -dL/dq is about
+    the swept dof (a file trajectory: the hinge/slide joint whose qpos varies most), in
+    `unit` per rad for a hinge, dimensionless for a slide.
 
     Args:
         model: the `wrapjax.Model`.
-        traj: the `JointTrajectory` (wrapjax.cli.tendons): Q (B, T, nq), x (B, T), ...
-        res: the `TendonAnalysis` of `traj` ((B, T, ...) fields).
-        b: the piece.
+        traj: the `JointTrajectory` (`wrapjax.sweep_trajectory`, `wrapjax.load_qpos_csv`):
+            Q (B, T, nq), x (B, T), ...; or qpos (T, nq) / (B, T, nq) (sample index abscissa).
+        res: the `TendonAnalysis` of `traj` (`wrapjax.analyse_tendons`, (B, T, ...) fields).
+        piece: the piece to draw, 0 <= piece < B.
         path: where to write the PNG (None: only return the figure).
-        unit: the length unit for the labels (None: no unit).
-        title: the figure title (default: the swept joint).
+        unit: the model's length unit for the labels (None: no unit).
+        title: the figure title (default: "sweep of JOINT" or "trajectory").
 
     Returns:
-        The matplotlib figure (axes 0: length, axes 1: moment arm).
+        The matplotlib figure (axes 0: length, axes 1: moment arm); close it when done.
     """
+    from wrapjax._src.tendon.analysis import as_joint_trajectory
+
+    traj = as_joint_trajectory(model, traj)
+    B = np.shape(traj.Q)[0]
+    if isinstance(piece, bool) or not isinstance(piece, (int, np.integer)) or not 0 <= piece < B:
+        raise ValueError(f"piece: expected an integer in [0, {B}), got {piece!r}")
+    if np.shape(res.length)[:2] != np.shape(traj.Q)[:2]:
+        raise ValueError(
+            f"res: its (B, T) = {np.shape(res.length)[:2]} is not the trajectory's "
+            f"{np.shape(traj.Q)[:2]}: pass the analysis of this trajectory"
+        )
+    b = int(piece)
     plt = _plt()
     j = int(traj.sweep_joint[b])
     x = np.asarray(traj.x[b], dtype=np.float64)
@@ -134,10 +158,11 @@ def plot_tendon_piece(
     return fig
 
 
-def plot_tendons(model, traj, res, out_dir: str | Path, *, stem: str = "model",
-                 unit: str | None = "m") -> list[Path]:  # fmt: skip
-    """Writes one PNG per piece into `out_dir`: `<stem>_sweep_<joint>.png` per swept joint, or
-    `<stem>_trajectory.png`; returns the paths."""
+def write_tendon_plots(model, traj, res, out_dir: str | Path, *, stem: str = "model",
+                       unit: str | None = "m") -> list[Path]:  # fmt: skip
+    """Writes one PNG per piece (`plot_tendons`) into the existing folder `out_dir`:
+    `<stem>_sweep_<joint>.png` per swept joint, or `<stem>_trajectory.png`; closes every
+    figure it made and returns the paths."""
     import re
 
     plt = _plt()
@@ -150,7 +175,7 @@ def plot_tendons(model, traj, res, out_dir: str | Path, *, stem: str = "model",
             p = out_dir / f"{stem}_sweep_{key}.png"
         else:
             p = out_dir / f"{stem}_trajectory.png"
-        fig = plot_tendon_piece(model, traj, res, b, p, unit=unit)
+        fig = plot_tendons(model, traj, res, b, p, unit=unit)
         plt.close(fig)
         paths.append(p)
     return paths

@@ -7,6 +7,7 @@ memoryless path, and the entry / full-turn angles in closed form.
 
 import json
 import math
+import os
 
 import mujoco
 import numpy as np
@@ -230,3 +231,58 @@ def test_load_qpos_csv_public_with_range_warning(tmp_path):
     np.testing.assert_array_equal(traj.Q[0, :, 3:7], np.tile([1.0, 0, 0, 0], (3, 1)))  # qpos0
     with pytest.raises(TypeError, match="model: expected a wrapjax.Model"):
         wj.load_qpos_csv(p, None)
+
+
+# --------------------------------------------------------------------------- myo-sim survey
+# Every MJCF XML in myo-sim 0.2.3 through `load_mjcf` (issue 9 (f)): the 13 stand-alone models
+# load (elbow x5, finger x3, myolegs_osl, 4 scenes without tendons); the other 38 files are
+# <mujocoinclude> fragments that MuJoCo does not compile alone. Assembled from those fragments,
+# myolegs (80 tendons), myolegs26 (26) and myotorso (210) load; arm + torso (277 tendons) is
+# refused: 14 sidesites inside their wrap geoms (MuJoCo's inside wrapping) in 14 tendons.
+MYO_MODELS = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models")
+
+
+def test_myo_sim_survey_refusal_reasons(tmp_path):
+    fragment = os.path.join(MYO_MODELS, "arm", "assets", "myoarm_r_tendon.xml")
+    with pytest.raises(ValueError) as e:
+        wj.load_mjcf(fragment)
+    assert str(e.value).startswith(f"{fragment}: MuJoCo could not compile it: an include fragment")
+    assert "load the MJCF file that includes it" in str(e.value)
+    osl = wj.load_mjcf(os.path.join(MYO_MODELS, "legacy", "osl", "myolegs_osl.xml"))
+    assert osl.ntendon == 54 and osl.nwrap > 0
+    # The right arm on the torso, assembled from the fragments (the arm's root at the world:
+    # enough for loading, not for its kinematics).
+    inc = lambda *p: f'<include file="{os.path.join(MYO_MODELS, *p)}"/>'  # noqa: E731
+    (tmp_path / "arm.xml").write_text(
+        '<mujoco model="myoarm_torso">'
+        + inc("head", "assets", "myohead_simple_assets.xml")
+        + inc("torso", "assets", "myotorso_assets.xml")
+        + inc("arm", "assets", "myoarm_r_assets.xml")
+        + f'<compiler meshdir="{MYO_MODELS}" texturedir="{MYO_MODELS}"/><worldbody>'
+        + inc("torso", "assets", "myotorso_chain.xml")
+        + inc("arm", "assets", "myoarm_r_chain.xml")
+        + "</worldbody>"
+        + inc("torso", "assets", "myotorso_tendon.xml")
+        + inc("arm", "assets", "myoarm_r_tendon.xml")
+        + "</mujoco>"
+    )
+    with pytest.raises(ValueError) as e:
+        wj.load_mjcf(tmp_path / "arm.xml")
+    msg = str(e.value)
+    assert msg.startswith(
+        f"{tmp_path / 'arm.xml'}: tendon 216 ('DELT2_tendon'), path element 4: sidesite 694 "
+        "('Deltoid2_ellipsoid_DELT2_2_sidesite_r') lies inside its wrap geom 49 "
+        "('Deltoid2_ellipsoid_DELT2') (sphere of radius 0.02973, the sidesite 0.02849 from its "
+        "centre): MuJoCo's inside wrapping is not supported"
+    ), msg
+    assert "(and 13 more refused path elements: 13 inside wrapping; in tendon 217 " in msg
+    assert "\n" not in msg
+    # The sidesite's distance from the geom's centre, from MuJoCo's own world poses.
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "arm.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "Deltoid2_ellipsoid_DELT2_2_sidesite_r")
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "Deltoid2_ellipsoid_DELT2")
+    assert (s, g) == (693, 48)  # 0-based: sidesite 694, geom 49 in the message
+    dist = np.linalg.norm(d.site_xpos[s] - d.geom_xpos[g])
+    assert round(float(dist), 5) == 0.02849 and dist < m.geom_size[g, 0]

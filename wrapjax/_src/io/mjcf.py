@@ -4,7 +4,9 @@ MuJoCo's compiler does the parsing (defaults, includes, frames, angle units); th
 from the compiled mjModel's arrays. Supported: bodies, hinge/slide/ball/free joints, sites, and
 spatial tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite on
 the geom's own body and outside the surface) and pulleys. Anything else that changes tendon
-kinematics is refused with a ValueError naming the tendon / joint / body and the element.
+kinematics is refused with a ValueError naming the file, the tendon (1-based, and its name),
+the path element (1-based) and the geom / site / joint, with the reason; the message counts
+the model's other refused path elements by kind and names their tendons.
 """
 
 from __future__ import annotations
@@ -37,6 +39,11 @@ def _compile(source: Any):
         try:
             return mujoco.MjModel.from_xml_path(str(path)), str(path)
         except ValueError as e:
+            if "mujocoinclude" in str(e):
+                raise ValueError(
+                    f"{path}: MuJoCo could not compile it: an include fragment "
+                    f"(<mujocoinclude>), not a model: load the MJCF file that includes it ({e})"
+                ) from e
             raise ValueError(f"{path}: MuJoCo could not compile it: {e}") from e
     raise TypeError(
         f"load_mjcf: expected a file path, an XML string or a mujoco.MjModel, got "
@@ -98,6 +105,7 @@ def load_mjcf(source: Any) -> Model:
     pulleys: list[float] = []
     tendons = []
     tendon_names = [_name(m, OBJ.mjOBJ_TENDON, i) for i in range(m.ntendon)]
+    refused: list[tuple[int, str, str]] = []  # (tendon, kind, message) of every refusal
     for t in range(m.ntendon):
         tl = _label("tendon", tendon_names[t], t)
         adr, num = int(m.tendon_adr[t]), int(m.tendon_num[t])
@@ -106,7 +114,9 @@ def load_mjcf(source: Any) -> Model:
             el = f"{tl}, path element {k - adr + 1}"
             wt, obj, prm = int(m.wrap_type[k]), int(m.wrap_objid[k]), float(m.wrap_prm[k])
             if wt == W.mjWRAP_JOINT:
-                fail(f"{el}: fixed tendons (joint {jnt_names[obj]!r}) are not supported")
+                msg = f"fixed tendons (joint {jnt_names[obj]!r}) are not supported, only spatial"
+                refused.append((t, "fixed tendon", f"{el}: {msg}"))
+                break  # a fixed tendon's elements are all joints: one refusal per tendon
             elif wt == W.mjWRAP_SITE:
                 path.append(PathElement("site", obj))
             elif wt == W.mjWRAP_PULLEY:
@@ -116,28 +126,41 @@ def load_mjcf(source: Any) -> Model:
                 gl = _label("geom", geom_names[obj], obj)
                 gt = int(m.geom_type[obj])
                 if gt not in (G.mjGEOM_SPHERE, G.mjGEOM_CYLINDER):
-                    fail(f"{el}: wrap {gl} of geom type {gt} is not a sphere or cylinder")
+                    kind = G(gt).name.removeprefix("mjGEOM_").lower()
+                    msg = f"wrap {gl} is a {kind}, not a sphere or cylinder"
+                    refused.append((t, f"{kind} wrap geom", f"{el}: {msg}"))
+                    continue
                 side = int(round(prm))
                 if side >= 0:
                     sl = _label("sidesite", site_names[side], side)
                     if m.site_bodyid[side] != m.geom_bodyid[obj]:
-                        fail(
-                            f"{el}: {sl} is not on the body of its wrap {gl}: sidesites on "
-                            f"another body are not supported"
+                        msg = (
+                            f"{sl} is not on the body of its wrap {gl}: sidesites on another "
+                            f"body are not supported"
                         )
-                    # The sidesite in the geom frame (a fixed point, same body).
-                    rel = _site_in_geom(m, side, obj)
-                    if np.linalg.norm(rel) < m.geom_size[obj, 0]:
-                        fail(
-                            f"{el}: {sl} lies inside its wrap {gl}: MuJoCo's inside wrapping "
-                            f"is not supported"
+                        refused.append((t, "sidesite on another body", f"{el}: {msg}"))
+                        continue
+                    # The sidesite in the geom frame (a fixed point, same body); MuJoCo wraps
+                    # inside when its distance from the geom's centre is below the radius.
+                    dist = float(np.linalg.norm(_site_in_geom(m, side, obj)))
+                    radius = float(m.geom_size[obj, 0])
+                    if dist < radius:
+                        shape = "sphere" if gt == G.mjGEOM_SPHERE else "cylinder"
+                        msg = (
+                            f"{sl} lies inside its wrap {gl} ({shape} of radius {radius:.4g}, "
+                            f"the sidesite {dist:.4g} from its centre): MuJoCo's inside "
+                            f"wrapping is not supported"
                         )
+                        refused.append((t, "inside wrapping", f"{el}: {msg}"))
+                        continue
                 if obj not in surf_of:
                     surf_of[obj] = len(surf_of)
                 path.append(PathElement("wrap", surf_of[obj], side))
             else:
-                fail(f"{el}: wrap type {wt} is not supported")
+                refused.append((t, f"wrap type {wt}", f"{el}: wrap type {wt} is not supported"))
         tendons.append(tuple(path))
+    if refused:
+        fail(refused[0][2] + _more(refused[1:], tendon_names))
 
     geoms = list(surf_of)
     gtype = {int(G.mjGEOM_SPHERE): "sphere", int(G.mjGEOM_CYLINDER): "cylinder"}
@@ -171,6 +194,20 @@ def load_mjcf(source: Any) -> Model:
         )
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from e
+
+
+def _more(rest: list[tuple[int, str, str]], tendon_names: list[str]) -> str:
+    """The other refusals of a model, counted by kind, with the tendons they are in."""
+    if not rest:
+        return ""
+    kinds: dict[str, int] = {}
+    for _, kind, _ in rest:
+        kinds[kind] = kinds.get(kind, 0) + 1
+    ts = sorted({t for t, _, _ in rest})
+    names = ", ".join(_label("tendon", tendon_names[t], t) for t in ts[:5])
+    names += f" and {len(ts) - 5} more" if len(ts) > 5 else ""
+    by_kind = ", ".join(f"{n} {k}" for k, n in kinds.items())
+    return f" (and {len(rest)} more refused path elements: {by_kind}; in {names})"
 
 
 def _site_in_geom(m, site: int, geom: int) -> np.ndarray:

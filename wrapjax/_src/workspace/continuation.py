@@ -62,19 +62,27 @@ def _substeps(paths: np.ndarray, max_substep_deg: float) -> int:
     return max(1, math.ceil(step / max_substep_deg - 1e-9))
 
 
-@functools.partial(jax.jit, static_argnames=("kind", "cfg", "substeps", "max_step_rad"))
-def _line_chunk(robot, angles, lam, n, w, ok, diam=None, *, kind, cfg, substeps, max_step_rad):
-    """Rollouts of a chunk of lines and the statics at every sample.
+@functools.partial(
+    jax.jit, static_argnames=("kind", "cfg", "substeps", "max_step_rad", "stats", "compact")
+)
+def _line_chunk(
+    robot, angles, lam, n, w, ok, diam=None, *, kind, cfg, substeps, max_step_rad, stats, compact
+):
+    """Rollouts of a chunk of lines and, with `stats`, the statics at every sample.
 
     Args:
         angles: (Lc, L, 3) grid angles along each line, deg.
         lam, n, w, ok: (Lc, m) wrap state of each line at its first sample.
         diam: (m,) cable diameters (used when `cfg.interference`).
+        stats: also evaluate the statics (legs whose samples are only starting states of
+            the next leg skip them).
+        compact: return only the statics and (lam int8, n int16) (the bulk leg).
 
     Returns:
-        (lam, n, w, valid) of shape (Lc, L, m) (the wrap state after each sample) and the
-        eight `_evaluate` outputs of shape (Lc, L) (the cables_clear test, when `cfg` has a
-        diameter, on each sample's own kinematics: the carried wrap angles).
+        (lam, n, w, valid) of shape (Lc, L, m) (the wrap state after each sample) and, with
+        `stats`, the eight `_evaluate` outputs of shape (Lc, L) (the cables_clear test,
+        when `cfg` has a diameter, on each sample's own kinematics: the carried wrap
+        angles); with `compact` the eight outputs, then lam (int8) and n (int16).
     """
     R = _rot(kind, angles[..., 0], angles[..., 1], angles[..., 2])
 
@@ -82,9 +90,14 @@ def _line_chunk(robot, angles, lam, n, w, ok, diam=None, *, kind, cfg, substeps,
         return rollout(robot, Rl, s, substeps=substeps, max_step_rad=max_step_rad)[1]
 
     out = jax.vmap(one)(R, WrapState(lam, n, w, ok))
+    state = (out.lam, out.n, out.wrap_angle, out.valid)
+    if not stats:
+        return state
     ev = jax.vmap(jax.vmap(lambda R_, *o: _evaluate(robot, cfg, R_, *o, diam=diam)))
-    stats = ev(R, out.leave_point, out.direction, out.valid, out.lam, out.wrap_angle, out.pitch)
-    return (out.lam, out.n, out.wrap_angle, out.valid, *stats)
+    st = ev(R, out.leave_point, out.direction, out.valid, out.lam, out.wrap_angle, out.pitch)
+    if compact:
+        return (*st, out.lam.astype(jnp.int8), out.n.astype(jnp.int16))
+    return (*state, *st)
 
 
 def _pad_paths(paths: np.ndarray, L: int) -> np.ndarray:
@@ -105,21 +118,22 @@ def _continuation(
     p2, b2, q2 = _axis_paths(ax2)
     p1, b1, q1 = _axis_paths(ax1)
     p0, b0, q0 = _axis_paths(ax0)
-    # One compiled function for every leg: common path length and sub-step count.
-    substeps = max(_substeps(p, max_substep_deg) for p in (p0, p1, p2))
-    L = max(p.shape[1] for p in (p0, p1, p2))
-    p0, p1, p2 = (_pad_paths(p, L) for p in (p0, p1, p2))
+    # Each leg has its own sub-step count (from its own largest grid step) and its own
+    # chunk of lines: a leg of a few lines is not padded to the bulk leg's chunk, and the
+    # bulk leg is not sub-stepped for the coarse steps of another axis.
     ndev = 1 if mesh is None else mesh.size
-    # One chunk shape for all legs (so one compilation): lines per chunk.
-    nc = N1 * N2 * p0.shape[0]
-    chunk = min(max(1, chunk_size // L), nc)
-    chunk = -(-chunk // ndev) * ndev
 
-    def run(angles, states, desc, keep=slice(None)):
-        total = angles.shape[0]
+    def run(paths, angles, states, desc):
+        total, L = angles.shape[0], angles.shape[1]
+        substeps = _substeps(paths, max_substep_deg)
+        most = max(1, chunk_size // L)
+        nchunks = max(1, -(-total // most))
+        chunk = -(-total // nchunks)  # balanced chunks: the last is barely padded
+        chunk = -(-chunk // ndev) * ndev
+        bulk = desc == "C"
 
         def fn(*xs):
-            out = _line_chunk(
+            return _line_chunk(
                 robot,
                 *xs,
                 diam=diam,
@@ -127,11 +141,9 @@ def _continuation(
                 cfg=cfg,
                 substeps=substeps,
                 max_step_rad=max_step_rad,
+                stats=bulk,
+                compact=bulk,
             )
-            if desc != "C":
-                return out
-            # The bulk leg keeps the wrap state compactly: lam in int8, n in int16.
-            return (*out[4:], out[0].astype(np.int8), out[1].astype(np.int16))
 
         return _run_chunks(
             fn,
@@ -139,25 +151,25 @@ def _continuation(
             total,
             chunk,
             mesh,
-            progress and desc == "C",
+            progress and bulk,
             "workspace",
             unit="line",
-            keep=keep,
         )
 
     zeros = np.zeros_like
     # Leg A: the third angle from 0 (the others 0); one line per sign branch.
     angA = np.stack([zeros(p2), zeros(p2), p2], axis=-1).astype(dt)
     stA0 = [np.repeat(np.asarray(x)[None], p2.shape[0], axis=0) for x in state0]
-    outA = run(angA, stA0, "A")
+    outA = run(p2, angA, stA0, "A")
     stA = [x[b2, q2] for x in outA[:4]]  # (N2, m)
     # Leg B: the second angle from 0 at each third-angle value; lines (k, branch).
     nb1 = p1.shape[0]
-    pB = np.broadcast_to(p1[None], (N2, nb1, L))
-    a2B = np.broadcast_to(ax2[:, None, None], (N2, nb1, L))
-    angB = np.stack([np.zeros_like(pB), pB, a2B], axis=-1).reshape(N2 * nb1, L, 3).astype(dt)
+    L1 = p1.shape[1]
+    pB = np.broadcast_to(p1[None], (N2, nb1, L1))
+    a2B = np.broadcast_to(ax2[:, None, None], (N2, nb1, L1))
+    angB = np.stack([np.zeros_like(pB), pB, a2B], axis=-1).reshape(N2 * nb1, L1, 3).astype(dt)
     stB0 = [np.repeat(x, nb1, axis=0) for x in stA]
-    outB = run(angB, stB0, "B")
+    outB = run(p1, angB, stB0, "B")
     lineB = np.arange(N2)[:, None] * nb1 + b1[None, :]  # (N2, N1)
     stB = [
         x[lineB, q1[None, :]].swapaxes(0, 1).reshape((N1 * N2,) + x.shape[2:]) for x in outB[:4]
@@ -166,7 +178,8 @@ def _continuation(
     nb0 = p0.shape[0]
     a1C = np.repeat(ax1, N2)
     a2C = np.tile(ax2, N1)
-    shp = (N1 * N2, nb0, L)
+    L0 = p0.shape[1]
+    shp = (N1 * N2, nb0, L0)
     angC = (
         np.stack(
             [
@@ -176,12 +189,12 @@ def _continuation(
             ],
             axis=-1,
         )
-        .reshape(N1 * N2 * nb0, L, 3)
+        .reshape(N1 * N2 * nb0, L0, 3)
         .astype(dt)
     )
     stC0 = [np.repeat(x, nb0, axis=0) for x in stB]
     del angB, outB, stB0
-    outC = run(angC, stC0, "C")  # the statics and the compact (lam, n), not w or valid
+    outC = run(p0, angC, stC0, "C")  # the statics and the compact (lam, n), not w or valid
     del angC, stC0
     lineC = np.arange(N1 * N2)[:, None] * nb0 + b0[None, :]  # (N1 * N2, N0)
     res = [x[lineC, q0[None, :]] for x in outC]

@@ -436,6 +436,176 @@ print("height error before / after (cm):", np.round(np.asarray(robot.h - true.h)
     return new_notebook(cells=cells, metadata=_metadata())
 
 
+SPOOL_XML = """\
+<mujoco model="spool">
+  <compiler angle="radian"/>
+  <worldbody>
+    <geom name="post" type="cylinder" size="{r} 0.2"/>
+    <site name="s0" pos="-0.3 0 0"/>
+    <body name="arm">
+      <joint name="hinge" type="hinge" axis="0 0 1"/>
+      <site name="s1" pos="{x} 0 0.02"/>
+      <geom type="sphere" size="0.01" pos="0.3 0 0"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="cable"><site site="s0"/><geom geom="post"/><site site="s1"/></spatial>
+  </tendon>
+</mujoco>"""
+
+
+def tendon_example() -> nbformat.NotebookNode:
+    cells = [
+        new_markdown_cell("""\
+# 05 - Tendons of MuJoCo models: MuJoCo's lengths, carried wrap state, 2 pi, gradients
+
+`wrapjax.load_mjcf` reads a MuJoCo MJCF model (bodies, joints, sites, spatial tendons over
+sphere and cylinder geoms, sidesites, pulleys) into a `wrapjax.Model`. At one configuration
+`wrapjax.tendon_state` is MuJoCo's own, memoryless choice of every wrap (straight, or which
+side); along a trajectory `wrapjax.tendon_rollout` **carries** the wrap state from sample to
+sample, so a tendon never snaps to the other side of a surface and a cylinder wrap can pass
+2 pi. `wrapjax.analyse_tendons` runs both along a `wrapjax.sweep_trajectory` and
+`wrapjax.plot_tendons` draws them.
+
+Moment arm = -dL/dq (the biomechanical convention), minus MuJoCo's `ten_J`; for a hinge in
+length unit per rad. This notebook: myo-sim's elbow model against MuJoCo's `mj_tendon`, an
+elbow sweep where MuJoCo's path snaps and the carried one does not, a cylinder wrap past
+2 pi, and a gradient checked by finite differences."""),
+        new_code_cell(setup(extra="import mujoco\nimport myo_sim", plots="plot_tendons")),
+        new_code_cell("""\
+from pathlib import Path
+
+ELBOW = Path(myo_sim.__file__).parent / "models" / "legacy" / "elbow" / "myoelbow_2dof6muscles.xml"
+model = wj.load_mjcf(ELBOW)
+m = mujoco.MjModel.from_xml_path(str(ELBOW))
+print(f"{model.nbody - 1} bodies, joints {model.jnt_names}, {model.ntendon} tendons, "
+      f"{model.nwrap} wrap segments on {len(model.wrap_names)} surfaces {model.wrap_type}")
+for j, name in enumerate(model.jnt_names):
+    lo, hi = np.rad2deg(np.asarray(model.jnt_range[j]))
+    print(f"  {name}: range {lo:.0f} .. {hi:.0f} deg")"""),
+        new_markdown_cell("""\
+## Against MuJoCo at random configurations
+
+At random q inside the joint ranges: wrapjax's memoryless path (`TendonAnalysis.mujoco_length`,
+`.mujoco_moment_arm`: lengths and -dL/dq on the state `tendon_state` picks at each q) against
+MuJoCo's C `mj_tendon` (`ten_length`, `-ten_J`)."""),
+        new_code_cell("""\
+def mujoco_tendons(m, Q):
+    \"\"\"MuJoCo's ten_length (T, ntendon) and -ten_J (T, ntendon, nv) at each qpos.\"\"\"
+    d = mujoco.MjData(m)
+    L, M = np.zeros((len(Q), m.ntendon)), np.zeros((len(Q), m.ntendon, m.nv))
+    for k, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        L[k], M[k] = d.ten_length, -d.ten_J.reshape(m.ntendon, m.nv)
+    return L, M
+
+
+T = 201  # the elbow sweep below has as many samples: one compilation for both
+rng = np.random.default_rng(0)
+lo, hi = np.asarray(model.jnt_range).T
+Q_random = lo + (hi - lo) * rng.random((T, model.nq))
+res_random = wj.analyse_tendons(model, Q_random)
+L_mj, M_mj = mujoco_tendons(m, Q_random)
+print(f"{T} random q: max |length - MuJoCo| = "
+      f"{np.abs(res_random.mujoco_length[0] - L_mj).max():.2e} m, max |moment arm - MuJoCo| = "
+      f"{np.abs(res_random.mujoco_moment_arm[0] - M_mj).max():.2e} m")"""),
+        new_markdown_cell("""\
+## Sweeping the elbow: where MuJoCo's memoryless path snaps
+
+Inside the elbow's range (0 .. 130 deg) the carried state and MuJoCo's agree (`wrapjax
+tendons --myo elbow` counts 0 differing samples). Flexing further, to 200 deg (past the
+joint limit, which MuJoCo does not enforce on kinematics), the triceps paths over the
+`TRI_wrap` cylinder reach the point where the other side is shorter: MuJoCo's path snaps
+over, the length jumps; the carried path stays on its side. `|` marks a carried state change,
+dashed is MuJoCo's path where it differs."""),
+        new_code_cell("""\
+traj = wj.sweep_trajectory(model, T, joints="r_elbow_flex", ranges={"r_elbow_flex": (0.0, 3.5)})
+res = wj.analyse_tendons(model, traj)
+L_mj, M_mj = mujoco_tendons(m, traj.Q[0])
+print("max |memoryless length - MuJoCo| along the sweep:",
+      f"{np.abs(res.mujoco_length[0] - L_mj).max():.2e} m")
+x_deg = np.rad2deg(traj.x[0])
+for t, name in enumerate(model.tendon_names):
+    differs = res.differs[0, :, t]
+    jump_mj = np.abs(np.diff(res.mujoco_length[0, :, t])).max()
+    jump = np.abs(np.diff(res.length[0, :, t])).max()
+    where = f"from {x_deg[differs][0]:.0f} deg" if differs.any() else "nowhere"
+    print(f"tendon {t + 1} ({name}): MuJoCo differs {where} ({differs.sum()} samples); "
+          f"largest step between samples: MuJoCo {1e3 * jump_mj:.1f} mm, carried "
+          f"{1e3 * jump:.1f} mm")
+for t, changes in enumerate(wj.tendon_state_changes(model, res)):
+    for c in changes:
+        print(f"tendon {t + 1}: carried wrap {c.wrap} ({c.surface}) {c.side_from} -> "
+              f"{c.side_to} at {x_deg[c.sample]:.1f} deg")"""),
+        new_code_cell("""\
+fig = plot_tendons(model, traj, res, unit="m", title="myoelbow: elbow flexion past its range")"""),
+        new_markdown_cell("""\
+## A cylinder wrap past 2 pi
+
+A cable from a fixed site round a fixed post (radius `r = 0.05`) to a site on an arm turning
+about the post's axis. From -2.5 rad the cable is straight, touches the post at
+`-2 asin(r / R)` and then winds on: the carried wrap angle passes 2 pi (`turns` 0 -> 1) at
+`pi + 2 acos(r / R)`; MuJoCo's memoryless path always takes the shorter way round. Unrolled,
+the wrapped length is `hypot(2 sqrt(R^2 - r^2) + r w, dz)` for wrap angle `w`."""),
+        new_code_cell(
+            'SPOOL = """\\\n'
+            + SPOOL_XML
+            + '"""\n'
+            + """\
+R_SITE, R_POST, DZ = 0.3, 0.05, 0.02
+spool = wj.load_mjcf(SPOOL.format(r=R_POST, x=R_SITE))
+straj = wj.sweep_trajectory(spool, 161, ranges={"hinge": (-2.5, 9.0)})
+sres = wj.analyse_tendons(spool, straj)
+theta = straj.x[0]
+for c in wj.tendon_state_changes(spool, sres)[0]:
+    print(f"sample {c.sample} ({theta[c.sample]:.3f} rad): side {c.side_from} -> "
+          f"{c.side_to}, turns {c.turns_from} -> {c.turns_to}")
+print(f"closed form: entry after {-2 * np.arcsin(R_POST / R_SITE):.3f} rad, "
+      f"2 pi after {np.pi + 2 * np.arccos(R_POST / R_SITE):.3f} rad")
+w = theta + 2 * np.arcsin(R_POST / R_SITE)
+L_ref = np.hypot(2 * np.sqrt(R_SITE**2 - R_POST**2) + R_POST * w, DZ)
+on = w > 0
+print(f"final wrap angle {sres.angle[0, -1, 0]:.3f} rad = {sres.angle[0, -1, 0] / np.pi:.2f} pi;"
+      f" max |length - unrolled| = {np.abs(sres.length[0, on, 0] - L_ref[on]).max():.1e} m")"""
+        ),
+        new_code_cell("""\
+fig = plot_tendons(spool, straj, sres, unit="m", title="spool: a wrap past 2 pi")"""),
+        new_markdown_cell("""\
+## A gradient, checked by finite differences
+
+The model is a pytree: `jax.grad` of a loss over a carried rollout gives a `Model` of
+gradients. Here the mean squared cable length over the spool sweep, with respect to the post's
+radius and the arm site's x coordinate; the check rebuilds the model from the XML with the
+value moved by +-h (central differences)."""),
+        new_code_cell("""\
+Q = straj.Q[0]
+
+
+@jax.jit
+def loss(mdl):
+    _, out = wj.tendon_rollout(mdl, Q, wj.tendon_state(mdl, Q[0]))
+    return (out.length**2).mean()
+
+
+value, g = jax.jit(jax.value_and_grad(loss))(spool)
+h = 1e-6
+fd_r = (loss(wj.load_mjcf(SPOOL.format(r=R_POST + h, x=R_SITE)))
+        - loss(wj.load_mjcf(SPOOL.format(r=R_POST - h, x=R_SITE)))) / (2 * h)
+fd_x = (loss(wj.load_mjcf(SPOOL.format(r=R_POST, x=R_SITE + h)))
+        - loss(wj.load_mjcf(SPOOL.format(r=R_POST, x=R_SITE - h)))) / (2 * h)
+s1 = spool.site_names.index("s1")
+print(f"loss {float(value):.6f} m^2")
+print(f"d loss / d radius: autodiff {float(g.wrap_radius[0]):.8f}, finite differences "
+      f"{float(fd_r):.8f}")
+print(f"d loss / d s1.x:   autodiff {float(g.site_pos[s1, 0]):.8f}, finite differences "
+      f"{float(fd_x):.8f}")"""),
+    ]
+    return new_notebook(cells=cells, metadata=_metadata())
+
+
 def _metadata() -> dict:
     return {
         "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"},
@@ -448,6 +618,7 @@ NOTEBOOKS = {
     "02_workspace.ipynb": workspace_example,
     "03_design.ipynb": design_example,
     "04_pose_estimation.ipynb": pose_example,
+    "05_tendons.ipynb": tendon_example,
 }
 
 

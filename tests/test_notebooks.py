@@ -36,6 +36,8 @@ def test_notebooks_are_generated():
 def test_notebook_runs(path, tmp_path):
     """Every cell runs without error, shows each figure once, writes nothing to stderr and
     leaves no files in its working folder (a temporary one here)."""
+    if path.name == "05_tendons.ipynb":  # myo-sim's elbow model (the test extra has it)
+        pytest.importorskip("myo_sim")
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(
         nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}

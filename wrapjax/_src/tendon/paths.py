@@ -23,19 +23,29 @@ import numpy as np
 from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentState
 from wrapjax._src.numerics import safe_norm_components
 from wrapjax._src.tree.kinematics import (
-    body_poses,
-    integrate_pos,
-    matTvec,
-    site_positions,
-    surface_frames,
+    Frame,
+    body_offsets,
+    frame_apply,
+    frame_compose,
+    frame_plan,
+    m_tvec,
+    mat,
+    moving_frames,
+    quat_to_mat,
+    v_cross,
+    v_dot,
+    v_sub,
+    vec,
 )
 from wrapjax._src.tree.model import Model
 
 __all__ = [
+    "TendonKinematics",
     "TendonLengths",
     "WrapGeometry",
     "memoryless_wrap_state",
     "tendon_jacobian",
+    "tendon_kinematics",
     "tendon_lengths",
     "wrap_geometry",
 ]
@@ -103,37 +113,105 @@ def _divisors(model: Model, pulleys) -> jax.Array:
     return jnp.where(jnp.asarray(pul >= 0), d, 1.0)
 
 
-def _world(model: Model, q: jax.Array):
-    poses = body_poses(model, q)
-    return site_positions(model, poses), surface_frames(model, poses)
+class _Context:
+    """Per-configuration evaluation context: the moving frames at q and, on demand (cached),
+    the world position of each site, the world frame of each surface and the surface-local
+    coordinates of the sites (constant where a site and its surface share a moving frame)."""
+
+    def __init__(self, model: Model, q: jax.Array):
+        self.model = model
+        self.plan = frame_plan(model)
+        self.mf = moving_frames(model, q)
+        off_p, off_R = body_offsets(model)
+        sb = np.asarray(model.site_body, dtype=np.int64)
+        self.site_frame = tuple(self.plan.frame_of[b] for b in model.site_body)
+        self.site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos)
+        wb = np.asarray(model.wrap_body, dtype=np.int64)
+        self.surf_frame = tuple(self.plan.frame_of[b] for b in model.wrap_body)
+        self.surf_loc_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
+        self.surf_loc_R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
+        self._site_w: dict = {}
+        self._surf_w: dict = {}
+        self._local: dict = {}
+
+    def site_world(self, s: int) -> tuple:
+        if s not in self._site_w:
+            F = self.mf.frames[self.site_frame[s]]
+            self._site_w[s] = frame_apply(F, vec(self.site_loc[s]))
+        return self._site_w[s]
+
+    def surface_world(self, g: int) -> Frame:
+        if g not in self._surf_w:
+            local = Frame(vec(self.surf_loc_p[g]), mat(self.surf_loc_R[g]))
+            self._surf_w[g] = frame_compose(self.mf.frames[self.surf_frame[g]], local)
+        return self._surf_w[g]
+
+    def site_in_surface(self, s: int, g: int) -> tuple:
+        key = (s, g)
+        if key not in self._local:
+            if self.site_frame[s] == self.surf_frame[g]:  # rigidly attached: a constant
+                x, c, R = vec(self.site_loc[s]), vec(self.surf_loc_p[g]), mat(self.surf_loc_R[g])
+            else:
+                x, (c, R) = self.site_world(s), self.surface_world(g)
+            self._local[key] = m_tvec(R, v_sub(x, c))
+        return self._local[key]
+
+    def point_jacobian_dot(self, u: tuple, x: tuple, d: int):
+        """u . (column d of the Jacobian of the point x of a frame moved by dof d)."""
+        a = self.mf.dof_axis[d]
+        if self.mf.dof_kind[d] == "lin":
+            return v_dot(u, a)
+        return v_dot(u, v_cross(a, v_sub(x, self.mf.dof_anchor[d])))
+
+    def piece(self, out: dict, w, xs: tuple, fs: int, xe: tuple, fe: int, u: tuple) -> None:
+        """Adds w * u . (J(xe) - J(xs)) per dof to `out` (xs on frame fs, xe on frame fe; a dof
+        that moves both frames moves the piece rigidly along u: no contribution)."""
+        ds, de = self.plan.dofs[fs], self.plan.dofs[fe]
+        for d in sorted(de - ds):
+            c = w * self.point_jacobian_dot(u, xe, d)
+            out[d] = out[d] + c if d in out else c
+        for d in sorted(ds - de):
+            c = -w * self.point_jacobian_dot(u, xs, d)
+            out[d] = out[d] + c if d in out else c
+
+
+def _stack3(rows, dt) -> jax.Array:
+    """(n, 3) array of a list of component 3-tuples (of broadcast-compatible shapes)."""
+    if not rows:
+        return jnp.zeros((0, 3), dt)
+    return jnp.stack(
+        [jnp.stack(jnp.broadcast_arrays(*[jnp.asarray(c, dt) for c in r])) for r in rows]
+    )
+
+
+def _unit(d: tuple) -> tuple:
+    """d / |d| (0 where d = 0, finite gradients)."""
+    n = safe_norm_components(*d)
+    nz = n > 0
+    inv = jnp.where(nz, 1.0 / jnp.where(nz, n, 1.0), 0.0)
+    return tuple(c * inv for c in d)
 
 
 def wrap_geometry(model: Model, q: jax.Array) -> WrapGeometry:
     """Local-frame endpoints and sidesites of every wrap segment at configuration q (nq,)."""
-    sites, (gpos, gmat) = _world(model, q)
-    return _wrap_geometry(model, sites, gpos, gmat)
+    return _wrap_geometry(_Context(model, q))
 
 
-def _wrap_geometry(model: Model, sites, gpos, gmat) -> WrapGeometry:
+def _wrap_geometry(ctx: _Context) -> WrapGeometry:
+    model = ctx.model
     ws = model.wrap_segments
     dt = model.body_pos.dtype
     if not ws:
         z = jnp.zeros((0, 3), dt)
         return WrapGeometry(z, z, z, jnp.zeros((0,), dt))
+    zero = (jnp.zeros((), dt),) * 3
+    p0 = _stack3([ctx.site_in_surface(w.site0, w.surface) for w in ws], dt)
+    p1 = _stack3([ctx.site_in_surface(w.site1, w.surface) for w in ws], dt)
+    side = _stack3(
+        [ctx.site_in_surface(w.sidesite, w.surface) if w.sidesite >= 0 else zero for w in ws],
+        dt,
+    )
     surf = _idx([w.surface for w in ws])
-    c, R = gpos[surf], gmat[surf]
-
-    def local(x):
-        return matTvec(R, x - c)
-
-    p0 = local(sites[_idx([w.site0 for w in ws])])
-    p1 = local(sites[_idx([w.site1 for w in ws])])
-    side_idx = np.asarray([max(w.sidesite, 0) for w in ws], dtype=np.int32)
-    has = jnp.asarray(np.asarray([w.sidesite >= 0 for w in ws]))[:, None]
-    if model.nsite:
-        side = jnp.where(has, local(sites[jnp.asarray(side_idx)]), 0.0)
-    else:
-        side = jnp.zeros_like(p0)
     return WrapGeometry(p0, p1, side, model.wrap_radius[surf])
 
 
@@ -174,43 +252,125 @@ def _dispatch(model: Model, fn, geom: WrapGeometry, empty, *extra):
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0)[inv], *parts)
 
 
+class TendonKinematics(NamedTuple):
+    """Tendon lengths and their Jacobian at one configuration for given wrap states.
+
+    Attributes:
+        lengths: the `TendonLengths`.
+        jacobian: (ntendon, nv) dL/dqvel (MuJoCo's ten_J convention, dense).
+    """
+
+    lengths: TendonLengths
+    jacobian: jax.Array
+
+
 def tendon_lengths(model: Model, q: jax.Array, state: WrapSegmentState) -> TendonLengths:
     """Tendon lengths at configuration q (nq,) for the discrete wrap states `state` ((nwrap,)
     fields, held fixed: no gradient flows through them)."""
-    state = jax.lax.stop_gradient(state)
-    sites, (gpos, gmat) = _world(model, q)
-    dt = model.body_pos.dtype
-    nt = model.ntendon
-    L = jnp.zeros((nt,), dt)
-    ss = model.straight_segments
-    if ss:
-        d = sites[_idx([s.site1 for s in ss])] - sites[_idx([s.site0 for s in ss])]
-        seg = safe_norm_components(d[:, 0], d[:, 1], d[:, 2])
-        L = L.at[_idx([s.tendon for s in ss])].add(seg / _divisors(model, [s.pulley for s in ss]))
-    ws = model.wrap_segments
-    valid = jnp.ones((nt,), bool)
-    if not ws:
-        z = jnp.zeros((0,), dt)
-        return TendonLengths(L, valid, z, z, jnp.zeros((0,), bool))
-    geom = _wrap_geometry(model, sites, gpos, gmat)
-    wp = _dispatch(
-        model,
-        lambda mod, g, _has_side, st: mod.path(g.p0, g.p1, g.radius, WrapSegmentState(*st)),
-        geom,
-        None,
-        tuple(state),
-    )
-    ten = _idx([w.tendon for w in ws])
-    L = L.at[ten].add(wp.length / _divisors(model, [w.pulley for w in ws]))
-    valid = jnp.ones((nt,), jnp.int32).at[ten].min(wp.valid.astype(jnp.int32)).astype(bool)
-    return TendonLengths(L, valid, wp.length, wp.angle, wp.valid)
+    return _evaluate(model, q, state, jacobian=False).lengths
 
 
 def tendon_jacobian(model: Model, q: jax.Array, state: WrapSegmentState) -> jax.Array:
-    """dL/dqvel (ntendon, nv) at q (nq,) for fixed wrap states (MuJoCo's ten_J, dense)."""
-    state = jax.lax.stop_gradient(state)
+    """dL/dqvel (ntendon, nv) at q (nq,) for fixed wrap states (MuJoCo's ten_J, dense).
 
-    def lengths(v):
-        return tendon_lengths(model, integrate_pos(model, q, v), state).length
+    Closed form (envelope theorem): the length of a taut path is stationary in its tangent
+    points, so its derivative is that of the path with every point held fixed in the body that
+    carries it: the sum over the path's straight pieces of ``u . (J(end) - J(start))`` (``u``
+    the piece's unit direction; ``J`` the point Jacobian of a site, or of a tangent point as a
+    point of the surface's body; the arc on the surface moves rigidly), divided by the pulley
+    divisor of the piece's branch. Point Jacobians from the dofs' world axes (MuJoCo's mj_jac):
+    a rotation dof ``a x (x - anchor)``, a translation ``a``.
+    """
+    return _evaluate(model, q, state, jacobian=True).jacobian
 
-    return jax.jacfwd(lengths)(jnp.zeros((model.nv,), model.body_pos.dtype))
+
+def tendon_kinematics(model: Model, q: jax.Array, state: WrapSegmentState) -> TendonKinematics:
+    """`tendon_lengths` and `tendon_jacobian` at q (nq,) in one pass (shared kinematics)."""
+    return _evaluate(model, q, state, jacobian=True)
+
+
+def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState, jacobian: bool):
+    state = jax.lax.stop_gradient(WrapSegmentState(*state))
+    q = jnp.asarray(q)
+    if q.shape != (model.nq,):
+        raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
+    ctx = _Context(model, q)
+    dt = model.body_pos.dtype
+    nt, nv = model.ntendon, model.nv
+    ten_L: list = [[] for _ in range(nt)]
+    ten_J: list = [{} for _ in range(nt)]
+    ss = model.straight_segments
+    if ss:
+        div = _divisors(model, [s.pulley for s in ss])
+        for k, sg in enumerate(ss):
+            x0, x1 = ctx.site_world(sg.site0), ctx.site_world(sg.site1)
+            d = v_sub(x1, x0)
+            ten_L[sg.tendon].append(safe_norm_components(*d) / div[k])
+            if jacobian:
+                f0, f1 = ctx.site_frame[sg.site0], ctx.site_frame[sg.site1]
+                if ctx.plan.dofs[f0] != ctx.plan.dofs[f1]:
+                    ctx.piece(ten_J[sg.tendon], 1.0 / div[k], x0, f0, x1, f1, _unit(d))
+    ws = model.wrap_segments
+    if ws:
+        geom = _wrap_geometry(ctx)
+        wp = _dispatch(
+            model,
+            lambda mod, g, _has_side, st: mod.path(g.p0, g.p1, g.radius, WrapSegmentState(*st)),
+            geom,
+            None,
+            tuple(state),
+        )
+        div = _divisors(model, [w.pulley for w in ws])
+        for k, w in enumerate(ws):
+            ten_L[w.tendon].append(wp.length[k] / div[k])
+            if not jacobian:
+                continue
+            f0, f1, fg = ctx.site_frame[w.site0], ctx.site_frame[w.site1], ctx.surf_frame[w.surface]
+            dofs = ctx.plan.dofs
+            if dofs[f0] == dofs[f1] == dofs[fg]:
+                continue
+            x0, x1 = ctx.site_world(w.site0), ctx.site_world(w.site1)
+            straight: dict = {}
+            if dofs[f0] != dofs[f1]:
+                ctx.piece(straight, 1.0, x0, f0, x1, f1, _unit(v_sub(x1, x0)))
+            wrapped: dict = {}
+            G = ctx.surface_world(w.surface)
+            if dofs[f0] != dofs[fg]:
+                T0 = frame_apply(G, vec(wp.tangent0[k]))
+                ctx.piece(wrapped, 1.0, x0, f0, T0, fg, _unit(v_sub(T0, x0)))
+            if dofs[fg] != dofs[f1]:
+                T1 = frame_apply(G, vec(wp.tangent1[k]))
+                ctx.piece(wrapped, 1.0, T1, fg, x1, f1, _unit(v_sub(x1, T1)))
+            is_w = state.side[k] != 0
+            out = ten_J[w.tendon]
+            for d in set(straight) | set(wrapped):
+                c = jnp.where(is_w, wrapped.get(d, 0.0), straight.get(d, 0.0)) / div[k]
+                out[d] = out[d] + c if d in out else c
+    zero = jnp.zeros((), dt)
+    L = (
+        jnp.stack([sum(parts[1:], parts[0]) if parts else zero for parts in ten_L])
+        if nt
+        else (jnp.zeros((0,), dt))
+    )
+    valid = jnp.ones((nt,), bool)
+    if ws:
+        ten = _idx([w.tendon for w in ws])
+        valid = jnp.ones((nt,), jnp.int32).at[ten].min(wp.valid.astype(jnp.int32)).astype(bool)
+        tl = TendonLengths(L, valid, wp.length, wp.angle, wp.valid)
+    else:
+        z = jnp.zeros((0,), dt)
+        tl = TendonLengths(L, valid, z, z, jnp.zeros((0,), bool))
+    if not jacobian:
+        return TendonKinematics(tl, None)
+    if nt and nv:
+        J = jnp.stack(
+            [
+                jnp.stack(
+                    [jnp.broadcast_to(jnp.asarray(row.get(d, zero), dt), ()) for d in range(nv)]
+                )
+                for row in ten_J
+            ]
+        )
+    else:
+        J = jnp.zeros((nt, nv), dt)
+    return TendonKinematics(tl, J)

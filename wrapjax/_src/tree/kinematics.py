@@ -256,3 +256,282 @@ def integrate_pos(model: Model, q: jax.Array, v: jax.Array) -> jax.Array:
             dq = _rotvec_quat(v[dadr[idx][:, None] + do + np.arange(3)])
             out = out.at[qi].set(quat_mul(_normalize4(q[qi]), dq))
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Moving frames (the fast path of the tendon kinematics, issue 9).
+#
+# Bodies without joints are rigidly attached to their nearest ancestor with joints (their
+# *moving ancestor*, or the world): the static plan collapses every such chain, so that a
+# configuration needs the world pose of the moving bodies only (the elbow model: 29 bodies, 2
+# moving frames). Every site and wrap surface is expressed once in its moving frame (from the
+# model's arrays, outside any batch), and the per-pose work is written per component (3-vectors
+# as tuples of arrays, 3x3 matrices as tuples of rows), so that a vmapped batch is a few
+# elementwise loops, without gathers or 3x3 dot products. Rotations are matrices (MuJoCo uses
+# quaternions; the two agree to rounding).
+
+
+class FramePlan(NamedTuple):
+    """Static plan of the moving frames of a model (numpy / Python only).
+
+    Attributes:
+        moving: per body, its moving ancestor (itself when it has joints; 0 = the world).
+        frames: the moving bodies, in body order (frame k + 1 is body frames[k]; 0 the world).
+        frame_of: per body, the index of its moving frame (0 = world).
+        parent_frame: per moving body, the frame its pose is composed on (0 for a free body).
+        joints: per moving body, its joint indices in order.
+        dofs: per frame (0 = world), the dof indices that move it (its own and its ancestors').
+    """
+
+    moving: tuple[int, ...]
+    frames: tuple[int, ...]
+    frame_of: tuple[int, ...]
+    parent_frame: tuple[int, ...]
+    joints: tuple[tuple[int, ...], ...]
+    dofs: tuple[frozenset, ...]
+
+
+_PLANS: dict = {}
+
+
+def frame_plan(model: Model) -> FramePlan:
+    """The `FramePlan` of the model's static structure (cached per structure)."""
+    key = (model.body_parent, model.jnt_type, model.jnt_body)
+    plan = _PLANS.get(key)
+    if plan is not None:
+        return plan
+    joints_of: dict[int, list[int]] = {}
+    for j, b in enumerate(model.jnt_body):
+        joints_of.setdefault(b, []).append(j)
+    moving = [0] * model.nbody
+    for b in range(1, model.nbody):
+        moving[b] = b if b in joints_of else moving[model.body_parent[b]]
+    frames = tuple(sorted(joints_of))
+    index = {0: 0, **{b: k + 1 for k, b in enumerate(frames)}}
+    frame_of = tuple(index[moving[b]] for b in range(model.nbody))
+    dadr = model.jnt_dofadr
+    nv_of = {"free": 6, "ball": 3, "slide": 1, "hinge": 1}
+    parent_frame, dofs = [], [frozenset()]
+    for b in frames:
+        js = joints_of[b]
+        free = model.jnt_type[js[0]] == "free"
+        pf = 0 if free else frame_of[model.body_parent[b]]
+        own = {dadr[j] + i for j in js for i in range(nv_of[model.jnt_type[j]])}
+        parent_frame.append(pf)
+        dofs.append(frozenset(own | (set() if free else set(dofs[pf]))))
+    plan = FramePlan(
+        tuple(moving),
+        frames,
+        frame_of,
+        tuple(parent_frame),
+        tuple(tuple(joints_of[b]) for b in frames),
+        tuple(dofs),
+    )
+    _PLANS[key] = plan
+    return plan
+
+
+def vec(a) -> tuple:
+    """(..., 3) array -> tuple of its 3 components."""
+    return (a[..., 0], a[..., 1], a[..., 2])
+
+
+def mat(R) -> tuple:
+    """(..., 3, 3) array -> tuple of its rows (tuples of components)."""
+    return tuple((R[..., i, 0], R[..., i, 1], R[..., i, 2]) for i in range(3))
+
+
+def v_add(a, b) -> tuple:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def v_sub(a, b) -> tuple:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def v_dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def v_cross(a, b) -> tuple:
+    return (
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+
+
+def m_vec(R, v) -> tuple:
+    """R v (component tuples)."""
+    return tuple(R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3))
+
+
+def m_tvec(R, v) -> tuple:
+    """R^T v (component tuples)."""
+    return tuple(R[0][i] * v[0] + R[1][i] * v[1] + R[2][i] * v[2] for i in range(3))
+
+
+def m_mul(A, B) -> tuple:
+    """A B (component tuples)."""
+    return tuple(
+        tuple(A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j] for j in range(3))
+        for i in range(3)
+    )
+
+
+class Frame(NamedTuple):
+    """A rigid frame (position, rotation) as component tuples; `None` stands for the world."""
+
+    p: tuple
+    R: tuple
+
+
+def frame_apply(F: Frame | None, x) -> tuple:
+    """World coordinates of the point x (frame coordinates) of frame F."""
+    return x if F is None else v_add(F.p, m_vec(F.R, x))
+
+
+def frame_compose(F: Frame | None, G: Frame) -> Frame:
+    """F o G (G expressed in F)."""
+    return G if F is None else Frame(v_add(F.p, m_vec(F.R, G.p)), m_mul(F.R, G.R))
+
+
+def _mat_np(R):
+    return jnp.stack([jnp.stack(list(row), -1) for row in R], -2)
+
+
+def body_offsets(model: Model) -> tuple[jax.Array, jax.Array]:
+    """Every body's pose in its moving frame: (nbody, 3) positions, (nbody, 3, 3) rotations.
+
+    Identity for a moving body (and the world); for a body without joints, the composition of
+    the fixed offsets (body_pos, body_quat) from its moving ancestor down to it. Differentiable
+    in the model's arrays; independent of the configuration.
+    """
+    plan = frame_plan(model)
+    dt = model.body_pos.dtype
+    Rb = quat_to_mat(model.body_quat)
+    pos = [jnp.zeros(3, dt)] * model.nbody
+    rot = [jnp.eye(3, dtype=dt)] * model.nbody
+    for b in range(1, model.nbody):
+        if plan.moving[b] == b:
+            continue
+        pb = model.body_parent[b]
+        if plan.moving[pb] == pb:  # attached directly to the moving (or world) frame
+            pos[b], rot[b] = model.body_pos[b], Rb[b]
+        else:
+            pos[b] = pos[pb] + rot[pb] @ model.body_pos[b]
+            rot[b] = rot[pb] @ Rb[b]
+    return jnp.stack(pos), jnp.stack(rot)
+
+
+class MovingFrames(NamedTuple):
+    """World poses of the moving frames and the world axes of the dofs at one configuration
+    (component tuples, each component of the configuration's batch shape).
+
+    Attributes:
+        frames: per frame (0 = world, `None`), its world `Frame`.
+        dof_kind: per dof, "rot" (rotation about `dof_axis` through `dof_anchor`) or "lin"
+            (translation along `dof_axis`).
+        dof_axis: per dof, its world unit axis (3-tuple).
+        dof_anchor: per dof, a world point on its rotation axis (`None` for "lin").
+    """
+
+    frames: tuple
+    dof_kind: tuple
+    dof_axis: tuple
+    dof_anchor: tuple
+
+
+def _quat_mat_c(w, x, y, z):
+    """mju_quat2Mat of a unit quaternion given by components (tuple of rows)."""
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    return (
+        (ww + xx - yy - zz, 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), ww - xx + yy - zz, 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), ww - xx - yy + zz),
+    )
+
+
+def _normalize4_c(q):
+    """Components of q / |q| (identity for |q| = 0, MuJoCo's mju_normalize4), q (..., 4)."""
+    n = _normalize4(q)
+    return n[..., 0], n[..., 1], n[..., 2], n[..., 3]
+
+
+def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
+    """World poses of the moving frames (`frame_plan`) and the dofs' world axes at q (nq,)
+    (batch: vmap). MuJoCo's joint conventions as in `body_poses`; the dof axes are those of
+    MuJoCo's qvel (ball: the body frame after the ball's rotation; free: world linear, then the
+    body frame's angular axes about the body origin)."""
+    plan = frame_plan(model)
+    off_p, off_R = body_offsets(model)
+    dt = model.body_pos.dtype
+    qadr, dadr = model.jnt_qposadr, model.jnt_dofadr
+    Rb = quat_to_mat(model.body_quat)
+    frames: list = [None]
+    kinds: list = [None] * model.nv
+    axes: list = [None] * model.nv
+    anchors: list = [None] * model.nv
+    one, zero = jnp.ones((), dt), jnp.zeros((), dt)
+    for k, b in enumerate(plan.frames):
+        js = plan.joints[k]
+        if model.jnt_type[js[0]] == "free":
+            a, d = qadr[js[0]], dadr[js[0]]
+            p = (q[a], q[a + 1], q[a + 2])
+            R = _quat_mat_c(*_normalize4_c(q[a + 3 : a + 7]))
+            F = Frame(p, R)
+            e = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
+            for i in range(3):
+                kinds[d + i], axes[d + i] = "lin", e[i]
+                kinds[d + 3 + i], axes[d + 3 + i] = "rot", tuple(R[r][i] for r in range(3))
+                anchors[d + 3 + i] = p
+            frames.append(F)
+            continue
+        pb = model.body_parent[b]
+        # pre = (the parent's offset in its moving frame) o (body_pos, body_quat)
+        pre = Frame(
+            vec(off_p[pb] + off_R[pb] @ model.body_pos[b]),
+            mat(off_R[pb] @ Rb[b]),
+        )
+        F = frame_compose(frames[plan.parent_frame[k]], pre)
+        for j in js:
+            t, a, d = model.jnt_type[j], qadr[j], dadr[j]
+            if t == "slide":
+                ax = vec(model.jnt_axis[j])
+                dq = q[a] - model.qpos0[a]
+                F = Frame(v_add(F.p, m_vec(F.R, tuple(c * dq for c in ax))), F.R)
+                kinds[d], axes[d] = "lin", m_vec(F.R, ax)
+                continue
+            c = vec(model.jnt_pos[j])
+            if t == "hinge":
+                th = q[a] - model.qpos0[a]
+                s, co = jnp.sin(th), jnp.cos(th)
+                ax = model.jnt_axis[j]
+                K = jnp.stack(
+                    [
+                        jnp.stack([zero, -ax[2], ax[1]]),
+                        jnp.stack([ax[2], zero, -ax[0]]),
+                        jnp.stack([-ax[1], ax[0], zero]),
+                    ]
+                )
+                K2 = K @ K
+                Rj = tuple(
+                    tuple(
+                        (1.0 if r == cc else 0.0) + s * K[r, cc] + (1 - co) * K2[r, cc]
+                        for cc in range(3)
+                    )
+                    for r in range(3)
+                )
+            else:  # ball
+                Rj = _quat_mat_c(*_normalize4_c(q[a : a + 4]))
+            # F o (c - Rj c, Rj): rotation about the anchor c
+            F = Frame(v_add(F.p, m_vec(F.R, v_sub(c, m_vec(Rj, c)))), m_mul(F.R, Rj))
+            anchor = frame_apply(F, c)
+            if t == "hinge":
+                kinds[d], axes[d], anchors[d] = "rot", m_vec(F.R, vec(model.jnt_axis[j])), anchor
+            else:
+                for i in range(3):
+                    kinds[d + i], anchors[d + i] = "rot", anchor
+                    axes[d + i] = tuple(F.R[r][i] for r in range(3))
+        frames.append(F)
+    return MovingFrames(tuple(frames), tuple(kinds), tuple(axes), tuple(anchors))

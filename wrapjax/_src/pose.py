@@ -288,62 +288,71 @@ def _lm_solve(
 
     eye = jnp.eye(3, dtype=dtype)
     eps = jnp.finfo(dtype).eps
+    tiny = jnp.finfo(dtype).tiny
     floor = (8.0 * eps * jnp.maximum(1.0, jnp.max(jnp.abs(L_meas)))) ** 2 * L_meas.shape[0]
 
-    def body(c):
-        R, e, cost, mu, done, it = c
+    def gauss_newton(e, cost):
+        """The normal equations at e, the undamped step gn (H gn = g, to rounding), whether
+        gn is below xtol (e is within about xtol of the solution: one more Gauss-Newton step
+        leaves an error of order xtol^2, and it is applied without a new evaluation, see
+        below) and whether e is at the noise level: the cost at the rounding floor, or the
+        decrease the Gauss-Newton step predicts, g^T H^-1 g / 2, below the rounding level of
+        the cost (noisy lengths: no further step can be verified)."""
         r = e.length - L_meas
-        J = e.jac
-        H = J.T @ J
-        grad = J.T @ r
-        scale = jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny
-        # Stationary (to xtol rad) when the undamped Gauss-Newton step is below xtol.
-        gn = _solve3(H + (jnp.finfo(dtype).eps * scale) * eye, grad)
-        # The step is still taken (it leaves an error of order xtol^2); frozen from the next.
-        # Or when the decrease the Gauss-Newton step predicts, g^T H^-1 g / 2, is below the
-        # rounding level of the cost (noisy lengths: no further step can be verified).
+        H = e.jac.T @ e.jac
+        grad = e.jac.T @ r
+        scale = jnp.trace(H) / 3.0 + tiny
+        gn = _solve3(H + (eps * scale) * eye, grad)
+        small = (jnp.linalg.norm(gn) <= xtol) & (cost < big)
         rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
-        stationary = (jnp.linalg.norm(gn) <= xtol) | (cost <= floor) | (mu >= POSE_DAMPING_MAX)
-        stationary = stationary | (0.5 * jnp.dot(grad, gn) <= rounding)
-        delta = -_solve3(H + (mu * scale) * eye, grad)
+        noise = (cost <= floor) | (0.5 * jnp.dot(grad, gn) <= rounding)
+        return (H, grad, scale, gn), small, noise
+
+    def body(c):
+        R, e, cost, mu, done, it, ne = c
+        (H, grad, scale, _), noise = ne
+        # At the noise level (or with the damping at its cap) the step is still taken (an
+        # accepted one improves the estimate), then the iteration stops.
+        stationary = noise | (mu >= POSE_DAMPING_MAX)
+        delta = -_solve3(H + (jnp.maximum(mu, eps) * scale) * eye, grad)
         dn = jnp.linalg.norm(delta)
         delta = delta * jnp.minimum(1.0, POSE_MAX_STEP_RAD / jnp.maximum(dn, 1e-300))
         Rc = _orthonormalize(expm_so3(delta) @ R)
         ec = _evaluate(robot, Rc, ref, phi_ref, transitions, max_step_rad)
         costc = cost_of(ec)
         accept = (costc <= cost) & ~done
+        nec, smallc, noisec = gauss_newton(ec, costc)
+        nec = (nec, noisec)
         R = jnp.where(accept, Rc, R)
-        e = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), ec, e)
+        e, ne = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), (ec, nec), (e, ne))
         cost = jnp.where(accept, costc, cost)
         rejected = jnp.where(mu == 0, POSE_DAMPING_INIT, mu * 10.0)
         mu = jnp.where(done, mu, jnp.where(accept, mu * 0.1, rejected))
         mu = jnp.where(mu == 0, mu, jnp.clip(mu, POSE_DAMPING_MIN, POSE_DAMPING_MAX))
         it = it + (~done).astype(jnp.int32)
-        return R, e, cost, mu, done | stationary, it
+        done = done | stationary | (accept & smallc)
+        return R, e, cost, mu, done, it, ne
 
-    init = (
-        R0,
-        e0,
-        cost_of(e0),
-        jnp.asarray(mu0, dtype),
-        jnp.asarray(False),
-        jnp.asarray(0, jnp.int32),
-    )
+    cost0 = cost_of(e0)
+    ne0, small0, noise0 = gauss_newton(e0, cost0)
+    ne0 = (ne0, noise0)
+    # A warm start within xtol of the solution (an exact prediction) takes no evaluated step.
+    init = (R0, e0, cost0, jnp.asarray(mu0, dtype), small0, jnp.asarray(0, jnp.int32), ne0)
 
     def cond(c):
         return (~c[4]) & (c[5] < iterations)
 
     # A while loop: stops once converged (under vmap, once every member has; the finished
-    # ones are frozen by the `done` flag). No gradient runs through it (see `_implicit_R`).
-    R, e, cost, mu, done, it = jax.lax.while_loop(cond, body, init)
-    # The last iterate may itself be stationary (the test runs at the start of a step).
-    H = e.jac.T @ e.jac
-    r = e.length - L_meas
-    gn = _solve3(H + (eps * (jnp.trace(H) / 3.0 + jnp.finfo(dtype).tiny)) * eye, e.jac.T @ r)
-    rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
-    done = done | (jnp.linalg.norm(gn) <= xtol) | (cost <= floor)
-    done = done | (0.5 * jnp.dot(e.jac.T @ r, gn) <= rounding)
-    return R, e, it, done
+    # ones are frozen by the `done` flag). No gradient runs through it (see `_solution`).
+    R, e, cost, mu, done, it, ne = jax.lax.while_loop(cond, body, init)
+    _, small, noise = gauss_newton(e, cost)  # (recomputed: rejected steps keep e)
+    # Within xtol of the solution the last Gauss-Newton step (|gn| <= xtol) is applied
+    # without a new evaluation: the error left is of order xtol^2, the lengths follow to
+    # first order (the same order), the wrap state does not change over so small a step.
+    gn = ne[0][3]
+    R = jnp.where(small, _orthonormalize(expm_so3(-gn) @ R), R)
+    e = e._replace(length=jnp.where(small, e.length - e.jac @ gn, e.length))
+    return R, e, it, done | small | noise
 
 
 def _lengths_near(robot: Robot, R_star, lam, w_state, delta):

@@ -313,6 +313,22 @@ def test_bad_models_and_options_are_one_line_errors(capsys, flip_file, tmp_path)
         assert msg in err, (argv, err)
 
 
+def test_trajectory_outside_the_joint_range_is_a_warning_line(capsys, flip_file, tmp_path):
+    p = tmp_path / "wide.csv"
+    p.write_text("hinge\n-2.6\n0.0\n0.9\n")  # range -2.5 .. 0.8
+    code, out, err = run_cli(capsys, [str(flip_file), "--trajectory", str(p), "--no-plots"])
+    assert code == 0 and len(out.splitlines()) == 4
+    warn = [ln for ln in err.splitlines() if ln.startswith("wrapjax tendons: warning: ")]
+    assert warn == [
+        f"wrapjax tendons: warning: {p}: joint 'hinge' outside its range [-2.5, 0.8] on 2 rows "
+        "(first: line 2, -2.6)"
+    ]
+    code, out, err = run_cli(
+        capsys, [str(flip_file), "--trajectory", str(p), "--no-plots", "--quiet"]
+    )
+    assert code == 0 and err == ""
+
+
 def test_float32(capsys, flip_file):
     try:
         code, out, err = run_cli(

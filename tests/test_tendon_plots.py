@@ -152,3 +152,9 @@ def test_bad_piece_or_mismatched_analysis_is_refused(spool):
     short = wj.TendonAnalysis(*(a[:, :10] for a in res))
     with pytest.raises(ValueError, match=r"res: its \(B, T\) = \(1, 10\) is not the trajectory"):
         wj.plot_tendons(model, traj, short)
+
+
+def test_a_failed_save_leaves_no_figure_open(spool, tmp_path):
+    model, traj, res = spool
+    with pytest.raises(OSError):  # the autouse fixture checks no figure stayed open
+        wj.plot_tendons(model, traj, res, 0, tmp_path / "no_such_folder" / "x.png")

@@ -101,60 +101,66 @@ def plot_tendons(
     d = _moment_dof(model, traj, b)
     lu = f" ({unit})" if unit else ""
     fig, (ax_l, ax_m) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    wraps_of = [[k for k, w in enumerate(model.wrap_segments) if w.tendon == t]
-                for t in range(model.ntendon)]  # fmt: skip
-    for t in range(model.ntendon):
-        c = f"C{t % 10}"
-        valid = np.asarray(res.valid[b, :, t], bool)
-        differs = np.asarray(res.differs[b, :, t], bool)
-        L = np.asarray(res.length[b, :, t], np.float64)
-        M = np.asarray(res.moment_arm[b, :, t, d], np.float64) if d >= 0 else np.zeros_like(L)
-        Lm = np.asarray(res.mujoco_length[b, :, t], np.float64)
-        Mm = np.asarray(res.mujoco_moment_arm[b, :, t, d], np.float64) if d >= 0 else Lm * 0
-        name = model.tendon_names[t] or f"tendon {t + 1}"
-        k = wraps_of[t]
-        idx = (
-            _change_samples(np.asarray(res.side[b][:, k]), np.asarray(res.turns[b][:, k]))
-            if k
-            else np.zeros(0, int)
+    try:
+        wraps_of = [[k for k, w in enumerate(model.wrap_segments) if w.tendon == t]
+                    for t in range(model.ntendon)]  # fmt: skip
+        for t in range(model.ntendon):
+            c = f"C{t % 10}"
+            valid = np.asarray(res.valid[b, :, t], bool)
+            differs = np.asarray(res.differs[b, :, t], bool)
+            L = np.asarray(res.length[b, :, t], np.float64)
+            M = np.asarray(res.moment_arm[b, :, t, d], np.float64) if d >= 0 else np.zeros_like(L)
+            Lm = np.asarray(res.mujoco_length[b, :, t], np.float64)
+            Mm = np.asarray(res.mujoco_moment_arm[b, :, t, d], np.float64) if d >= 0 else Lm * 0
+            name = model.tendon_names[t] or f"tendon {t + 1}"
+            k = wraps_of[t]
+            idx = (
+                _change_samples(np.asarray(res.side[b][:, k]), np.asarray(res.turns[b][:, k]))
+                if k
+                else np.zeros(0, int)
+            )
+            for ax, y, ym in ((ax_l, L, Lm), (ax_m, M, Mm)):
+                ax.plot(x, np.where(valid, y, np.nan), color=c, lw=1.8,
+                        label=f"{t + 1}: {name}" if ax is ax_l else None)  # fmt: skip
+                if differs.any():
+                    # Widen the dashed segments by one sample either side so isolated samples show.
+                    show = differs | np.r_[differs[1:], False] | np.r_[False, differs[:-1]]
+                    ax.plot(x, np.where(show, ym, np.nan), color=c, lw=1.2, ls="--",
+                            gid=MUJOCO_GID)  # fmt: skip
+                if len(idx):
+                    ax.plot(x[idx], y[idx], ls="none", marker="|", ms=16, mew=2, color=c,
+                            gid=STATE_CHANGE_GID)  # fmt: skip
+        if j >= 0:
+            dof_name = model.jnt_names[j]
+        elif d >= 0:
+            dof_name = next(
+                model.jnt_names[q] for q in range(model.njnt) if model.jnt_dofadr[q] == d
+            )
+        else:
+            dof_name = "?"
+        per = ""
+        if d >= 0:
+            jd = next(q for q in range(model.njnt) if model.jnt_dofadr[q] == d)
+            per = f" ({unit})" if model.jnt_type[jd] == "hinge" and unit else ""  # length per rad
+            if model.jnt_type[jd] == "slide":
+                per = " (dimensionless)"
+        ax_l.set_ylabel("tendon length" + lu)
+        ax_m.set_ylabel(f"moment arm -dL/dq about {dof_name}" + per)
+        ax_m.set_xlabel(xlabel)
+        ax_l.set_title(
+            (title or (f"sweep of {model.jnt_names[j]}" if j >= 0 else "trajectory"))
+            + "\n(solid: carried path; |: state change; dashed: MuJoCo where it differs)",
+            fontsize=10,
         )
-        for ax, y, ym in ((ax_l, L, Lm), (ax_m, M, Mm)):
-            ax.plot(x, np.where(valid, y, np.nan), color=c, lw=1.8,
-                    label=f"{t + 1}: {name}" if ax is ax_l else None)  # fmt: skip
-            if differs.any():
-                # Widen the dashed segments by one sample either side so isolated samples show.
-                show = differs | np.r_[differs[1:], False] | np.r_[False, differs[:-1]]
-                ax.plot(x, np.where(show, ym, np.nan), color=c, lw=1.2, ls="--",
-                        gid=MUJOCO_GID)  # fmt: skip
-            if len(idx):
-                ax.plot(x[idx], y[idx], ls="none", marker="|", ms=16, mew=2, color=c,
-                        gid=STATE_CHANGE_GID)  # fmt: skip
-    if j >= 0:
-        dof_name = model.jnt_names[j]
-    elif d >= 0:
-        dof_name = next(model.jnt_names[q] for q in range(model.njnt) if model.jnt_dofadr[q] == d)
-    else:
-        dof_name = "?"
-    per = ""
-    if d >= 0:
-        jd = next(q for q in range(model.njnt) if model.jnt_dofadr[q] == d)
-        per = f" ({unit})" if model.jnt_type[jd] == "hinge" and unit else ""  # length per rad
-        if model.jnt_type[jd] == "slide":
-            per = " (dimensionless)"
-    ax_l.set_ylabel("tendon length" + lu)
-    ax_m.set_ylabel(f"moment arm -dL/dq about {dof_name}" + per)
-    ax_m.set_xlabel(xlabel)
-    ax_l.set_title(
-        (title or (f"sweep of {model.jnt_names[j]}" if j >= 0 else "trajectory"))
-        + "\n(solid: carried path; |: state change; dashed: MuJoCo where it differs)",
-        fontsize=10,
-    )
-    for ax in (ax_l, ax_m):
-        ax.grid(True, alpha=0.3)
-    ax_l.legend(fontsize=8, ncol=2 if model.ntendon > 4 else 1)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=110)
+        for ax in (ax_l, ax_m):
+            ax.grid(True, alpha=0.3)
+        ax_l.legend(fontsize=8, ncol=2 if model.ntendon > 4 else 1)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=110)
+    except BaseException:  # no figure left open on an error
+        plt.close(fig)
+        raise
     return fig
 
 

@@ -315,9 +315,10 @@ def test_bad_models_and_options_are_one_line_errors(capsys, flip_file, tmp_path)
 
 def test_trajectory_outside_the_joint_range_is_a_warning_line(capsys, flip_file, tmp_path):
     p = tmp_path / "wide.csv"
-    p.write_text("hinge\n-2.6\n0.0\n0.9\n")  # range -2.5 .. 0.8
+    x = np.r_[-2.6, np.linspace(-2.0, 0.7, N_FLIP - 2), 0.9]  # range -2.5 .. 0.8
+    p.write_text("hinge\n" + "\n".join(repr(float(v)) for v in x))  # N_FLIP: no recompile
     code, out, err = run_cli(capsys, [str(flip_file), "--trajectory", str(p), "--no-plots"])
-    assert code == 0 and len(out.splitlines()) == 4
+    assert code == 0 and len(out.splitlines()) == N_FLIP + 1
     warn = [ln for ln in err.splitlines() if ln.startswith("wrapjax tendons: warning: ")]
     assert warn == [
         f"wrapjax tendons: warning: {p}: joint 'hinge' outside its range [-2.5, 0.8] on 2 rows "

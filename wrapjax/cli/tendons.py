@@ -10,6 +10,11 @@ and the length and moment arm on MuJoCo's memoryless path.
 
 Moment arm = -dL/dq (the biomechanical convention), i.e. minus MuJoCo's `ten_J` (dL/dqvel):
 for a hinge in length unit per rad (a length), for a slide dimensionless.
+
+This module is argument parsing and I/O: the computation is the library's
+(`wrapjax.sweep_trajectory`, `wrapjax.load_qpos_csv`, `wrapjax.analyse_tendons`,
+`wrapjax.tendon_state_changes`, `wrapjax.plot_tendons`), re-exported here under the former
+names (`analyse`, `state_changes`, ...) for the other sub-commands and the benchmarks.
 """
 
 from __future__ import annotations

@@ -25,6 +25,10 @@ TWO_PI = 2 * math.pi
 _rollout = jax.jit(wj.rollout, static_argnames=("substeps",))
 _pose = jax.jit(pose.pose_from_lengths, static_argnames=("transitions",))
 _kin = jax.jit(wj.pose_kinematics)
+# Batched (vmapped) rollout and track, jitted once: the round trip fixture and the float32
+# test share their compilations.
+_rollout_b = jax.jit(jax.vmap(wj.rollout))
+_track_b = jax.jit(jax.vmap(pose.track))
 
 
 def _rotvec_np(R):
@@ -100,13 +104,13 @@ def round_trip():
     robots = _stack([c[0] for c in cases])
     R = jnp.asarray(np.stack([c[1] for c in cases]))
     s0 = _stack([c[2] for c in cases])
-    _, ro = jax.jit(jax.vmap(wj.rollout))(robots, R, s0)
-    _, tr = jax.jit(jax.vmap(pose.track))(robots, ro.length, s0, R[:, 0])
-    return R, ro, tr
+    _, ro = _rollout_b(robots, R, s0)
+    _, tr = _track_b(robots, ro.length, s0, R[:, 0])
+    return R, ro, tr, robots, s0
 
 
 def test_track_round_trip_recovers_rotations_and_wrap_states(round_trip):
-    R, ro, tr = round_trip
+    R, ro, tr, *_ = round_trip
     assert np.asarray(ro.valid).all()  # the cases stay inside the model
     err = np.linalg.norm(_rotvec_np(np.einsum("btji,btjk->btik", R, tr.R)), axis=-1)
     assert err.max() < 1e-10, err.max(axis=1)
@@ -125,6 +129,59 @@ def test_track_round_trip_recovers_rotations_and_wrap_states(round_trip):
     assert (lam == 1).any() and (lam == -1).any() and (lam == 0).any()
     # Paper trajectory 1 by hand (model.md section 6): cables 1 and 3 start wrapped, 2 and 4 free.
     np.testing.assert_array_equal(tr.lam[0, 0], [-1, 0, 1, 0])
+
+
+def test_track_condition_matches_numpy_and_warm_start_is_exact_on_a_uniform_turn(round_trip):
+    """The condition number track reports (computed without an eigendecomposition) against
+    NumPy's SVD of the forward model's Jacobian; on paper trajectory 1 (a uniform turn about
+    z) the constant-velocity warm start is exact, so hardly any sample needs a step."""
+    R, ro, tr, *_ = round_trip
+    J = np.asarray(ro.jacobian)  # (5, T, 4, 3), at the true poses (= the estimates to 1e-10)
+    cond = np.linalg.cond(J)
+    assert cond.min() > 5 and cond.max() > 50  # a range of conditions is covered
+    np.testing.assert_allclose(tr.condition, cond, rtol=1e-7)
+    it = np.asarray(tr.iterations)
+    assert (it[0, 2:] == 0).mean() > 0.95, np.bincount(it[0])
+    assert it.max() <= 4, np.bincount(it.ravel())
+
+
+def _rotation_angle_np(A, B):
+    """Angle (rad) of A B^T for (..., 3, 3) rotations, in float64 (atan2: accurate when small)."""
+    D = np.einsum("...ij,...kj->...ik", np.asarray(A, np.float64), np.asarray(B, np.float64))
+    v = np.stack(
+        [D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]], -1
+    )
+    return np.arctan2(0.5 * np.linalg.norm(v, axis=-1), 0.5 * (np.trace(D, axis1=-2, axis2=-1) - 1))
+
+
+def test_track_float32_within_the_rounding_error_amplified_by_the_condition(round_trip):
+    """float32 against float64 on the same float32 lengths (the round trip cases). A length
+    error dL moves the least-squares rotation by up to |dL| / s_min, s_min = s_max / condition
+    the Jacobian's smallest singular value, so float32 round-off (eps relative, in the
+    lengths and in the model evaluated by the solver) allows an error of order
+    eps max(L) condition / s_max. The error is mostly spin about the link axis, the weakly
+    observable direction. A solver that stops before the weak direction converges (a fixed
+    damping in it: the 2.6e-4 rad seen before) exceeds the bound by an order of magnitude."""
+    R, ro, tr64, robots, s0 = round_trip
+    L32 = np.asarray(ro.length, np.float32)
+    # float64 on the float32-rounded lengths: the reference (the data's own error apart).
+    _, ref = _track_b(robots, jnp.asarray(L32, jnp.float64), s0, R[:, 0])
+    f32 = jnp.float32
+    robots32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), robots)
+    s0_32 = s0._replace(w=jnp.asarray(s0.w, f32))
+    _, t32 = jax.jit(jax.vmap(pose.track))(
+        robots32, jnp.asarray(L32), s0_32, jnp.asarray(R[:, 0], f32)
+    )
+    assert np.asarray(t32.converged).all() and np.asarray(t32.valid).all()
+    np.testing.assert_array_equal(t32.lam, ref.lam)
+    np.testing.assert_array_equal(t32.n, ref.n)
+    err = _rotation_angle_np(t32.R, ref.R)
+    s_max = np.linalg.norm(np.asarray(ro.jacobian), ord=2, axis=(-2, -1))
+    bound = np.finfo(np.float32).eps * L32.max(-1) * np.asarray(ref.condition) / s_max
+    ratio = err / bound
+    assert ratio.max() < 8.0, (ratio.max(), np.unravel_index(ratio.argmax(), ratio.shape))
+    assert err.max() > 1e-7  # float32 was really used
+    np.testing.assert_allclose(t32.condition, ref.condition, rtol=1e-2)
 
 
 @pytest.fixture(scope="module")

@@ -21,9 +21,20 @@ Three layers:
   the candidate that matches the lengths measured after it.
 
 Gradients of the estimate with respect to the lengths and the robot's parameters follow from
-the implicit function theorem at the solution (`jax.lax.custom_root` on the stationarity
+the implicit function theorem at the solution (a `jax.custom_jvp` on the stationarity
 condition of the least-squares cost, with the branch held), not by differentiating through
-the iterations.
+the iterations; the forward pass carries no derivative machinery.
+
+`track`'s cost per sample (what makes it a fraction of a rollout's): a warm start from the
+constant-angular-velocity prediction `(R[t-1] R[t-2]^T) R[t-1]`, pure Gauss-Newton steps
+(damping only after a rejected step; a fixed damping would slow the weakly observable spin
+about the link axis, and in float32 the rounding-level stopping test then ended the
+iteration before that direction converged: errors ~10x the round-off bound), no evaluated
+step when the start is already within `xtol` (the last, tiny Gauss-Newton step is applied
+without a new evaluation), the step certificate from the geometries the solver already has,
+and the condition number from the characteristic polynomial of `J^T J` (no
+eigendecomposition). A uniform turn needs one evaluation of the kinematics per sample, a
+non-uniform one usually two.
 """
 
 from __future__ import annotations
@@ -89,7 +100,8 @@ class PoseEstimate(NamedTuple):
         R: (3, 3) link-to-world rotation (differentiable w.r.t. lengths and robot).
         residual: () RMS of the length errors `model - measured`, length unit.
         errors: (m,) length errors `model - measured` at `R`, length unit.
-        iterations: () int32 iterations used before convergence (or the budget).
+        iterations: () int32 evaluated steps taken (0: the guess was already within xtol
+            of the solution), at most the budget.
         converged: () bool: the iteration reached a stationary point, the residual is within
             `residual_tol` and every cable's path is valid there.
         condition: () ratio of the largest to the smallest singular value of the (m, 3)
@@ -714,9 +726,11 @@ def track(
 ) -> tuple[WrapState, TrackOutput]:
     """Pose estimates along a sequence of length samples, carrying the wrap state.
 
-    A `lax.scan` over samples: sample `t` is solved by `pose_from_lengths(...,
-    transitions=True)` from the previous estimate (sample 0: from `R0`) with the state after
-    the previous sample, so the wrap state is carried with exactly the rollout's rules (a
+    A `lax.scan` over samples: sample `t` is solved as by `pose_from_lengths(...,
+    transitions=True)` with the state after the previous sample, from the prediction
+    `(R[t-1] R[t-2]^T) R[t-1]` of the two previous estimates (constant angular velocity; with
+    `R[-1] = R[-2] = R0`) by Gauss-Newton steps (Levenberg-Marquardt damping only after a
+    rejected step), so the wrap state is carried with exactly the rollout's rules (a
     state change found between samples is applied; a step whose branch choice cannot be
     certified is flagged in `ambiguous` and `valid` stays False for that cable from then on).
     Works under `jit` and `vmap`; the estimates are differentiable (per sample, implicit

@@ -305,20 +305,23 @@ def _lm_solve(
 
     def gauss_newton(e, cost):
         """The normal equations at e, the undamped step gn (H gn = g, to rounding), whether
-        gn is below xtol (e is within about xtol of the solution: one more Gauss-Newton step
-        leaves an error of order xtol^2, and it is applied without a new evaluation, see
-        below) and whether e is at the noise level: the cost at the rounding floor, or the
-        decrease the Gauss-Newton step predicts, g^T H^-1 g / 2, below the rounding level of
-        the cost (noisy lengths: no further step can be verified)."""
+        e is at the noise level (the cost at the rounding floor, or the decrease the
+        Gauss-Newton step predicts, g^T H^-1 g / 2, below the rounding level of the cost:
+        noisy lengths, no further step can be verified) and whether the iteration can
+        finish at e: |gn| <= xtol (one more Gauss-Newton step leaves an error of order
+        xtol^2), or at the noise level with |gn| <= sqrt(xtol) (the step is that of the
+        linear model, as good as any verifiable one); the last step is then applied without
+        a new evaluation (see below)."""
         r = e.length - L_meas
         H = e.jac.T @ e.jac
         grad = e.jac.T @ r
         scale = jnp.trace(H) / 3.0 + tiny
         gn = _solve3(H + (eps * scale) * eye, grad)
-        small = (jnp.linalg.norm(gn) <= xtol) & (cost < big)
         rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
         noise = (cost <= floor) | (0.5 * jnp.dot(grad, gn) <= rounding)
-        return (H, grad, scale, gn), small, noise
+        gn_norm = jnp.linalg.norm(gn)
+        finish = (cost < big) & ((gn_norm <= xtol) | (noise & (gn_norm <= math.sqrt(xtol))))
+        return (H, grad, scale, gn), finish, noise
 
     def body(c):
         R, e, cost, mu, done, it, ne = c
@@ -333,7 +336,7 @@ def _lm_solve(
         ec = _evaluate(robot, Rc, ref, phi_ref, transitions, max_step_rad)
         costc = cost_of(ec)
         accept = (costc <= cost) & ~done
-        nec, smallc, noisec = gauss_newton(ec, costc)
+        nec, finishc, noisec = gauss_newton(ec, costc)
         nec = (nec, noisec)
         R = jnp.where(accept, Rc, R)
         e, ne = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), (ec, nec), (e, ne))
@@ -342,14 +345,14 @@ def _lm_solve(
         mu = jnp.where(done, mu, jnp.where(accept, mu * 0.1, rejected))
         mu = jnp.where(mu == 0, mu, jnp.clip(mu, POSE_DAMPING_MIN, POSE_DAMPING_MAX))
         it = it + (~done).astype(jnp.int32)
-        done = done | stationary | (accept & smallc)
+        done = done | stationary | (accept & finishc)
         return R, e, cost, mu, done, it, ne
 
     cost0 = cost_of(e0)
-    ne0, small0, noise0 = gauss_newton(e0, cost0)
+    ne0, finish0, noise0 = gauss_newton(e0, cost0)
     ne0 = (ne0, noise0)
-    # A warm start within xtol of the solution (an exact prediction) takes no evaluated step.
-    init = (R0, e0, cost0, jnp.asarray(mu0, dtype), small0, jnp.asarray(0, jnp.int32), ne0)
+    # A warm start where the iteration can finish (an exact prediction) takes no evaluated step.
+    init = (R0, e0, cost0, jnp.asarray(mu0, dtype), finish0, jnp.asarray(0, jnp.int32), ne0)
 
     def cond(c):
         return (~c[4]) & (c[5] < iterations)
@@ -357,14 +360,13 @@ def _lm_solve(
     # A while loop: stops once converged (under vmap, once every member has; the finished
     # ones are frozen by the `done` flag). No gradient runs through it (see `_solution`).
     R, e, cost, mu, done, it, ne = jax.lax.while_loop(cond, body, init)
-    _, small, noise = gauss_newton(e, cost)  # (recomputed: rejected steps keep e)
-    # Within xtol of the solution the last Gauss-Newton step (|gn| <= xtol) is applied
-    # without a new evaluation: the error left is of order xtol^2, the lengths follow to
-    # first order (the same order), the wrap state does not change over so small a step.
-    gn = ne[0][3]
-    R = jnp.where(small, _orthonormalize(expm_so3(-gn) @ R), R)
-    e = e._replace(length=jnp.where(small, e.length - e.jac @ gn, e.length))
-    return R, e, it, done | small | noise
+    (_, _, _, gn), finish, noise = gauss_newton(e, cost)  # (recomputed: rejected steps keep e)
+    # Where the iteration can finish, the last Gauss-Newton step is applied without a new
+    # evaluation: it leaves an error of order |gn|^2, the lengths follow to first order (the
+    # same order), the wrap state does not change over so small a step.
+    R = jnp.where(finish, _orthonormalize(expm_so3(-gn) @ R), R)
+    e = e._replace(length=jnp.where(finish, e.length - e.jac @ gn, e.length))
+    return R, e, it, done | finish | noise
 
 
 def _lengths_near(robot: Robot, R_star, lam, w_state, delta):

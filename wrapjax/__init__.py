@@ -98,6 +98,18 @@ from wrapjax._src.tendon.analysis import TendonStateChange as TendonStateChange
 from wrapjax._src.tendon.analysis import analyse_tendons as analyse_tendons
 from wrapjax._src.tendon.analysis import sweep_trajectory as sweep_trajectory
 from wrapjax._src.tendon.analysis import tendon_state_changes as tendon_state_changes
+from wrapjax._src.tendon.certificate import TendonStepBound as TendonStepBound
+from wrapjax._src.tendon.certificate import TendonStepCertificate as TendonStepCertificate
+from wrapjax._src.tendon.certificate import tendon_step_bound as tendon_step_bound
+from wrapjax._src.tendon.certificate import tendon_step_certificate as tendon_step_certificate
+from wrapjax._src.tendon.pose import TendonPoseEstimate as TendonPoseEstimate
+from wrapjax._src.tendon.pose import TendonPoseInputError as TendonPoseInputError
+from wrapjax._src.tendon.pose import TendonStateCandidate as TendonStateCandidate
+from wrapjax._src.tendon.pose import TendonStateIdentification as TendonStateIdentification
+from wrapjax._src.tendon.pose import TendonTrackOutput as TendonTrackOutput
+from wrapjax._src.tendon.pose import identify_tendon_state as identify_tendon_state
+from wrapjax._src.tendon.pose import tendon_pose_from_lengths as tendon_pose_from_lengths
+from wrapjax._src.tendon.pose import tendon_track as tendon_track
 from wrapjax._src.tendon.rollout import TendonOutput as TendonOutput
 from wrapjax._src.tendon.rollout import TendonState as TendonState
 from wrapjax._src.tendon.rollout import tendon_rollout as tendon_rollout
@@ -139,8 +151,15 @@ __all__ = [
     "StateIdentification",
     "TendonAnalysis",
     "TendonOutput",
+    "TendonPoseEstimate",
+    "TendonPoseInputError",
+    "TendonStateCandidate",
+    "TendonStateIdentification",
+    "TendonTrackOutput",
     "TendonState",
     "TendonStateChange",
+    "TendonStepBound",
+    "TendonStepCertificate",
     "TrackOutput",
     "Trajectory",
     "WorkspaceResult",
@@ -154,6 +173,7 @@ __all__ = [
     "euler_zyx_deg",
     "external_torque",
     "identify_state",
+    "identify_tendon_state",
     "initial_state",
     "interference_from_kinematics",
     "interpolate_rotations",
@@ -190,9 +210,13 @@ __all__ = [
     "step",
     "structure_matrix",
     "sweep_trajectory",
+    "tendon_pose_from_lengths",
     "tendon_rollout",
     "tendon_state",
+    "tendon_track",
     "tendon_state_changes",
+    "tendon_step_bound",
+    "tendon_step_certificate",
     "tendon_wrap_state",
     "tension_distribution",
     "tilt_grid",

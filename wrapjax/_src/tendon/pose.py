@@ -79,6 +79,8 @@ DEFAULT_ITERATIONS = 30
 MAX_STEP = 0.5
 # Default cap on the number of wrap-state combinations `identify_tendon_state` enumerates.
 MAX_COMBINATIONS = 4096
+# Most solve passes per sample in transitions mode (the state re-derived after each).
+STATE_PASSES = 4
 
 
 class TendonPoseInputError(ValueError):
@@ -149,6 +151,7 @@ class TendonTrackOutput(NamedTuple):
         iterations: (T,) int32.
         condition: (T,) condition number of `ten_J`.
         at_limit: (T, nv) bool, dofs held at a joint-range bound.
+        observable: (T, nv) bool, dofs that move some tendon (see `TendonPoseEstimate`).
         side, turns, angle, ok: (T, nwrap) the carried wrap state (as `tendon_rollout`'s).
         valid: (T, ntendon) bool, as `tendon_rollout`'s `valid`.
         ambiguous: (T, nwrap) bool: the step into this sample could not be certified (the
@@ -161,6 +164,7 @@ class TendonTrackOutput(NamedTuple):
     iterations: jax.Array
     condition: jax.Array
     at_limit: jax.Array
+    observable: jax.Array
     side: jax.Array
     turns: jax.Array
     angle: jax.Array
@@ -180,26 +184,24 @@ class _Eval(NamedTuple):
     valid: jax.Array  # (ntendon,)
 
 
-def _evaluate(model: Model, q, q_ref, s_ref: WrapSegmentState, transitions: bool, max_step_rad):
-    """Lengths, `ten_J` and the wrap state at q.
-
-    transitions=True: the state at q is the `tendon_rollout` step from `s_ref` (the state at
-    `q_ref`) to q. transitions=False: `s_ref` is held (each wrap on its side, on the branch of
-    its angle nearest `s_ref.angle`).
-    """
-    if transitions:
-        _, out = tendon_rollout(
-            model, jnp.stack([q_ref, q]), TendonState(*s_ref), max_step_rad=max_step_rad
-        )
-        st = WrapSegmentState(out.side[1], out.turns[1], out.angle[1], out.ok[1])
-        return _Eval(out.length[1], out.jacobian[1], st, out.valid[1])
-    tl = tendon_lengths(model, q, s_ref)
-    J = tendon_jacobian(model, q, s_ref)
+def _evaluate(model: Model, q, s: WrapSegmentState) -> _Eval:
+    """Lengths, `ten_J` and the wrap state at q with the state `s` held (each wrap on its
+    side, on the branch of its angle nearest `s.angle`)."""
+    tl = tendon_lengths(model, q, s)
+    J = tendon_jacobian(model, q, s)
     angle = jax.lax.stop_gradient(tl.wrap_angle)
     turns = jnp.floor(angle / (2 * math.pi)).astype(jnp.int32)
-    turns = jnp.where(s_ref.side == 0, 0, turns)
-    st = WrapSegmentState(s_ref.side, turns, angle, s_ref.ok)
-    return _Eval(tl.length, J, st, tl.valid & _tendon_ok(model, s_ref.ok))
+    turns = jnp.where(s.side == 0, 0, turns)
+    st = WrapSegmentState(s.side, turns, angle, s.ok)
+    return _Eval(tl.length, J, st, tl.valid & _tendon_ok(model, s.ok))
+
+
+def _step_state(model: Model, q_ref, q, s_ref: WrapSegmentState, max_step_rad):
+    """The wrap state at q after the `tendon_rollout` step from `s_ref` (the state at q_ref)."""
+    _, out = tendon_rollout(
+        model, jnp.stack([q_ref, q]), TendonState(*s_ref), max_step_rad=max_step_rad
+    )
+    return WrapSegmentState(out.side[1], out.turns[1], out.angle[1], out.ok[1])
 
 
 def _tendon_ok(model: Model, wrap_ok):
@@ -251,13 +253,13 @@ def _pinned(model: Model, lim: _Limits, q, grad, tol):
     return pin.at[lim.dadr].set(lo | hi)
 
 
-def _lm_solve(model, L_meas, q0, q_ref, s_ref, transitions, max_step_rad, iterations, xtol):
-    """Projected Levenberg-Marquardt in the tangent space; returns (q, _Eval, iterations,
-    stationary, pinned)."""
+def _lm_solve(model, L_meas, q0, s_held, iterations, xtol):
+    """Projected Levenberg-Marquardt in the tangent space, the wrap state held; returns
+    (q, _Eval, iterations, stationary, pinned)."""
     dtype = L_meas.dtype
     nv = model.nv
     lim = _limits(model)
-    e0 = _evaluate(model, q0, q_ref, s_ref, transitions, max_step_rad)
+    e0 = _evaluate(model, q0, s_held)
     big = jnp.asarray(jnp.finfo(dtype).max / 4, dtype)
     eye = jnp.eye(nv, dtype=dtype)
     eps = jnp.finfo(dtype).eps
@@ -293,7 +295,7 @@ def _lm_solve(model, L_meas, q0, q_ref, s_ref, transitions, max_step_rad, iterat
         dn = jnp.linalg.norm(delta)
         delta = delta * jnp.minimum(1.0, MAX_STEP / jnp.maximum(dn, tiny))
         qc = _clip(model, lim, integrate_pos(model, q, delta))
-        ec = _evaluate(model, qc, q_ref, s_ref, transitions, max_step_rad)
+        ec = _evaluate(model, qc, s_held)
         costc = cost_of(ec)
         accept = (costc <= cost) & ~done
         q = jnp.where(accept, qc, q)
@@ -317,6 +319,46 @@ def _lm_solve(model, L_meas, q0, q_ref, s_ref, transitions, max_step_rad, iterat
     )
     stationary, _, _, _, _, pin = gn_test(q, e, cost)
     return q, e, it, done | stationary, pin
+
+
+def _settle(model, L_meas, q_guess, q_ref, s_ref, max_step_rad, iterations, xtol):
+    """The solve with the state carried as `tendon_rollout` carries it (transitions mode).
+
+    A fixed point over the discrete state: solve with the state `s` held, take the rollout
+    step `s_ref` (at `q_ref`) -> q*, and repeat from q* with that step's state until it no
+    longer changes (side and turns), at most `STATE_PASSES` passes. At the fixed point the
+    lengths at q* are those `tendon_rollout` gives along `q_ref -> q*`; a state that does not
+    settle (a wrap exactly at its entry or release) leaves `stationary` False.
+    """
+
+    def pass_(c):
+        q, s, _, it, _, k, _ = c
+        q, e, it_k, stat, pin = _lm_solve(model, L_meas, q, s, iterations, xtol)
+        s_new = _step_state(model, q_ref, q, s_ref, max_step_rad)
+        settled = jnp.all(s_new.side == s.side) & jnp.all(s_new.turns == s.turns)
+        # The held solve's state, with the step's angle and certificate (ok).
+        e = e._replace(state=s_new, valid=e.valid & _tendon_ok(model, s_new.ok))
+        return q, s_new, e, it + it_k, stat & settled, k + 1, pin
+
+    s0 = jax.tree_util.tree_map(jnp.asarray, s_ref)
+    # Placeholder of the right shapes (the first pass always runs and replaces it).
+    shapes = jax.eval_shape(lambda q: _evaluate(model, q, s0), q_guess)
+    e0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    nv = model.nv
+    init = (
+        q_guess,
+        s0,
+        e0,
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(False),
+        jnp.asarray(0, jnp.int32),
+        jnp.zeros((nv,), bool),
+    )
+    # The first pass always runs; then until the state has settled.
+    q, s, e, it, stat, k, pin = jax.lax.while_loop(
+        lambda c: (c[5] == 0) | ((~c[4]) & (c[5] < STATE_PASSES)), pass_, init
+    )
+    return q, e, it, stat, pin
 
 
 def _implicit_q(model: Model, L_meas, q_star, state: WrapSegmentState, pinned):
@@ -386,17 +428,15 @@ def _estimate(
 ):
     """The traced core of `tendon_pose_from_lengths` (inputs already checked and cast)."""
     model_ng = jax.lax.stop_gradient(model)
-    q, e, it, stationary, pin = _lm_solve(
-        model_ng,
-        jax.lax.stop_gradient(L_meas),
-        jax.lax.stop_gradient(q_guess),
-        jax.lax.stop_gradient(q_ref),
-        s_ref,
-        transitions,
-        max_step_rad,
-        iterations,
-        xtol,
-    )
+    L_ng = jax.lax.stop_gradient(L_meas)
+    q_guess = jax.lax.stop_gradient(q_guess)
+    if transitions:
+        q, e, it, stationary, pin = _settle(
+            model_ng, L_ng, q_guess, jax.lax.stop_gradient(q_ref), s_ref, max_step_rad,
+            iterations, xtol,
+        )  # fmt: skip
+    else:
+        q, e, it, stationary, pin = _lm_solve(model_ng, L_ng, q_guess, s_ref, iterations, xtol)
     q_d = _implicit_q(model, L_meas, q, e.state, pin)
     length = tendon_lengths(model, q_d, jax.lax.stop_gradient(e.state)).length
     errors = length - L_meas
@@ -672,6 +712,7 @@ def tendon_track(
         new_s = WrapSegmentState(est.side, est.turns, jax.lax.stop_gradient(est.angle), est.ok)
         ambiguous = s.ok & ~est.ok
         out = (est.q, est.residual, est.converged, est.iterations, est.condition, est.at_limit)
+        out += (est.observable,)
         out += (est.side, est.turns, est.angle, est.ok, est.valid, ambiguous)
         return (new_s, jax.lax.stop_gradient(est.q)), out
 

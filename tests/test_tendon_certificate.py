@@ -16,8 +16,8 @@ import pytest
 import wrapjax as wj
 from tests.mjcf_models import SITES_XML, WRAP_XML
 from wrapjax._src.tendon.certificate import (
-    StepCertificate,
     TendonStepBound,
+    TendonStepCertificate,
     _joint_world,
     certified_ok,
     tendon_step_bound,
@@ -356,7 +356,7 @@ def test_shapes_no_wraps_one_sample_and_errors():
     Q = jnp.asarray(np.stack([m.qpos0] * 3))
     b = tendon_step_bound(model, Q)
     assert isinstance(b, TendonStepBound) and all(x.shape == (3, 0) for x in b)
-    assert isinstance(tendon_step_certificate(model, Q), StepCertificate)
+    assert isinstance(tendon_step_certificate(model, Q), TendonStepCertificate)
     wm = wj.load_mjcf(WRAP_XML)
     mw = mujoco.MjModel.from_xml_string(WRAP_XML)
     b1 = jax.eval_shape(tendon_step_bound, wm, jnp.asarray(mw.qpos0[None]))
@@ -370,7 +370,7 @@ def test_shapes_no_wraps_one_sample_and_errors():
 
 def test_certified_ok_picks_the_previous_side_and_is_cumulative():
     T = jnp.asarray
-    cert = StepCertificate(
+    cert = TendonStepCertificate(
         straight=T([[True], [True], [False], [True]]),
         side_pos=T([[True], [False], [True], [True]]),
         side_neg=T([[False], [True], [True], [True]]),

@@ -103,7 +103,7 @@ from wrapjax._src.tree.kinematics import (
 from wrapjax._src.tree.model import Model
 
 __all__ = [
-    "StepCertificate",
+    "TendonStepCertificate",
     "TendonStepBound",
     "certified_ok",
     "tendon_step_bound",
@@ -149,7 +149,7 @@ class TendonStepBound(NamedTuple):
     exists: jax.Array
 
 
-class StepCertificate(NamedTuple):
+class TendonStepCertificate(NamedTuple):
     """Where the continuity rule's choice at sample t is provably right, (T, nwrap) bool each,
     by the segment's side at sample t - 1.
 
@@ -521,8 +521,8 @@ def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
     return TendonStepBound(D0, D1, delta, wrap, normal, long_max, exists)
 
 
-def tendon_step_certificate(model: Model, Q: jax.Array) -> StepCertificate:
-    """Where each step's continuity choice is provably right (`StepCertificate`, (T, nwrap)),
+def tendon_step_certificate(model: Model, Q: jax.Array) -> TendonStepCertificate:
+    """Where each step's continuity choice is provably right (`TendonStepCertificate`, (T, nwrap)),
     from `tendon_step_bound` and the kernels' aliasing limits (module docstring)."""
     b = tendon_step_bound(model, Q)
     sphere = jnp.asarray(
@@ -532,19 +532,19 @@ def tendon_step_certificate(model: Model, Q: jax.Array) -> StepCertificate:
     cyl_wrapped = b.exists & (b.wrap_rad < CYLINDER_LIMIT_RAD)
     sph_pos = b.exists & (b.normal_rad < SPHERE_NORMAL_LIMIT_RAD)
     sph_neg = sph_pos & (b.long_arc_max_rad <= SPHERE_LONG_ARC_LIMIT_RAD)
-    return StepCertificate(
+    return TendonStepCertificate(
         jnp.where(sphere, b.exists, cyl_straight),
         jnp.where(sphere, sph_pos, cyl_wrapped),
         jnp.where(sphere, sph_neg, cyl_wrapped),
     )
 
 
-def certified_ok(cert: StepCertificate, side0: jax.Array, side: jax.Array) -> jax.Array:
+def certified_ok(cert: TendonStepCertificate, side0: jax.Array, side: jax.Array) -> jax.Array:
     """(T, nwrap) bool: every step up to and including t is certified for the side the segment
     had before it (cumulative, like the rollout's ``ok``).
 
     Args:
-        cert: the `StepCertificate` of the trajectory.
+        cert: the `TendonStepCertificate` of the trajectory.
         side0: (nwrap,) the side before sample 0 (the rollout's ``state0.side``).
         side: (T, nwrap) the side after each sample (the rollout's states).
     """

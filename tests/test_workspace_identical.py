@@ -26,6 +26,23 @@ PARAMS = [
 ]
 
 
+def _branch_margin(robot, grid, idx, lam, n):
+    """Closure margin (independent per-pose functions) of the branch (lam, n) (m,) at the
+    grid pose idx: w from lam phi - beta taken in [0, 2 pi) plus n turns."""
+    from wrapjax._src.state import cable_geometries
+
+    a = [grid.axes[k][idx[k]] for k in range(3)]
+    R = np.asarray(wj.rot_z(np.deg2rad(a[0])) @ wj.rot_y(np.deg2rad(a[1])))
+    R = R @ np.asarray(wj.rot_z(np.deg2rad(a[2])))
+    if grid.kind == "zyx":
+        R = np.asarray(wj.euler_zyx_deg(np.array(a)))
+    g = cable_geometries(robot, R)
+    raw = lam * np.asarray(g.phi) - np.asarray(g.beta)
+    w = np.where(lam == 0, 0.0, np.mod(raw, 2 * np.pi) + 2 * np.pi * n)
+    out = wj.pose_kinematics(robot, R, lam.astype(np.int32), w)
+    return float(wj.wrench_closure(wj.structure_matrix(out)).margin)
+
+
 @pytest.mark.parametrize("name,mode,variant", PARAMS)
 def test_same_maps_as_reference(name, mode, variant):
     robot, grid, s0 = CASES[name]
@@ -34,11 +51,27 @@ def test_same_maps_as_reference(name, mode, variant):
     with np.load(ref.DATA / f"workspace_reference_{name}_{mode}_{variant}.npz") as z:
         want = {k: z[k] for k in z.files}
     assert set(got) == set(want)
+    # Enumerate mode: where two branch combinations have the same margin (to 1e-12; the
+    # paper robot is symmetric) the reference chose one by rounding, the present code the
+    # first in order; there the branch and its own tests (feasible, cables_clear) may
+    # differ, and both choices must be ties by an independent evaluation.
+    same = np.all(got["lam"] == want["lam"], axis=-1) & np.all(got["n"] == want["n"], axis=-1)
+    if mode == "continuation":
+        assert same.all()
+    for idx in np.argwhere(~same):
+        i = tuple(idx)
+        m_ref = _branch_margin(robot, grid, i, want["lam"][i], want["n"][i])
+        m_new = _branch_margin(robot, grid, i, got["lam"][i], got["n"][i])
+        np.testing.assert_allclose(m_ref, m_new, rtol=0, atol=1e-12, err_msg=str(i))
+        np.testing.assert_allclose(got["margin"][i], m_new, rtol=0, atol=1e-12)
+    assert (~same).mean() < 0.2
     for k, w in want.items():
         g = got[k]
         assert g.shape == w.shape and g.dtype == w.dtype, k
         if w.dtype.kind == "f":
             np.testing.assert_allclose(g, w, rtol=0, atol=1e-12, err_msg=k)
+        elif k in ("lam", "n", "feasible", "cables_clear"):
+            np.testing.assert_array_equal(g[same], w[same], err_msg=k)
         else:
             np.testing.assert_array_equal(g, w, err_msg=k)
 
@@ -99,3 +132,25 @@ def test_continuation_map_equals_per_pose_rollout():
                 assert res.feasible[i, j, k] == (bool(f.feasible) and ok), (i, j, k)
                 np.testing.assert_array_equal(res.lam[i, j, k], np.asarray(out.lam[-1]))
                 np.testing.assert_array_equal(res.n[i, j, k], np.asarray(out.n[-1]))
+
+
+def test_lines_cut_into_segments_give_the_same_map(monkeypatch):
+    # Long lines are cut along their samples with the wrap state carried between the
+    # pieces (the 10^7-pose sweeps); forced here on a small grid with tiny chunks.
+    from wrapjax._src.workspace import continuation as cont
+
+    robot = wj.paper_robot()
+    s0 = wj.paper_initial_state(robot)
+    g = wj.tilt_grid(np.linspace(-180, 180, 61), np.linspace(0, 60, 3), [-30.0, 0.0])
+    kw = dict(state0=s0, progress=False, tension_bounds=(0.5, 60.0), cable_diameter=0.4)
+    whole = wj.workspace(robot, g, **kw)
+    monkeypatch.setattr(cont, "_MIN_LINES", 4)
+    monkeypatch.setattr(cont, "_MIN_SEGMENT", 8)
+    calls = []
+    orig = cont._run_segments
+    monkeypatch.setattr(cont, "_run_segments", lambda *a: calls.append(1) or orig(*a))
+    cut = wj.workspace(robot, g, chunk_size=40, **kw)
+    assert calls  # the segmented path ran
+    for f in ("wrapping", "conventional", "admissible", "feasible", "cables_clear", "lam", "n"):
+        np.testing.assert_array_equal(getattr(cut, f), getattr(whole, f), err_msg=f)
+    np.testing.assert_allclose(cut.margin, whole.margin, rtol=0, atol=1e-12)

@@ -19,7 +19,7 @@ import numpy as np
 from wrapjax._src.robot import Robot
 from wrapjax._src.rollout import rollout
 from wrapjax._src.state import WrapState, cable_geometries, initial_state
-from wrapjax._src.workspace.evaluate import _evaluate, _run_chunks
+from wrapjax._src.workspace.evaluate import _evaluate_batch, _run_chunks
 from wrapjax._src.workspace.grids import _rot
 
 __all__ = ["home_state"]
@@ -62,42 +62,100 @@ def _substeps(paths: np.ndarray, max_substep_deg: float) -> int:
     return max(1, math.ceil(step / max_substep_deg - 1e-9))
 
 
-@functools.partial(
-    jax.jit, static_argnames=("kind", "cfg", "substeps", "max_step_rad", "stats", "compact")
-)
-def _line_chunk(
-    robot, angles, lam, n, w, ok, diam=None, *, kind, cfg, substeps, max_step_rad, stats, compact
-):
-    """Rollouts of a chunk of lines and, with `stats`, the statics at every sample.
+@functools.partial(jax.jit, static_argnames=("kind", "substeps", "max_step_rad"))
+def _line_chunk(robot, angles, lam, n, w, ok, *, kind, substeps, max_step_rad):
+    """Rollouts of a chunk of lines.
 
     Args:
         angles: (Lc, L, 3) grid angles along each line, deg.
         lam, n, w, ok: (Lc, m) wrap state of each line at its first sample.
-        diam: (m,) cable diameters (used when `cfg.interference`).
-        stats: also evaluate the statics (legs whose samples are only starting states of
-            the next leg skip them).
-        compact: return only the statics and (lam int8, n int16) (the bulk leg).
 
     Returns:
-        (lam, n, w, valid) of shape (Lc, L, m) (the wrap state after each sample) and, with
-        `stats`, the eight `_evaluate` outputs of shape (Lc, L) (the cables_clear test,
-        when `cfg` has a diameter, on each sample's own kinematics: the carried wrap
-        angles); with `compact` the eight outputs, then lam (int8) and n (int16).
+        R (Lc, L, 3, 3) and the `RolloutOutput` fields (lam, n, wrap_angle, valid,
+        leave_point, direction, pitch) of shape (Lc, L, m) / (Lc, L, m, 3): the wrap state
+        and kinematics after each sample.
     """
     R = _rot(kind, angles[..., 0], angles[..., 1], angles[..., 2])
 
     def one(Rl, s):
         return rollout(robot, Rl, s, substeps=substeps, max_step_rad=max_step_rad)[1]
 
-    out = jax.vmap(one)(R, WrapState(lam, n, w, ok))
-    state = (out.lam, out.n, out.wrap_angle, out.valid)
-    if not stats:
-        return state
-    ev = jax.vmap(jax.vmap(lambda R_, *o: _evaluate(robot, cfg, R_, *o, diam=diam)))
-    st = ev(R, out.leave_point, out.direction, out.valid, out.lam, out.wrap_angle, out.pitch)
-    if compact:
-        return (*st, out.lam.astype(jnp.int8), out.n.astype(jnp.int16))
-    return (*state, *st)
+    o = jax.vmap(one)(R, WrapState(lam, n, w, ok))
+    return R, o.lam, o.n, o.wrap_angle, o.valid, o.leave_point, o.direction, o.pitch
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _line_stats(robot, R, lam, n, w, valid, B, u, b, diam=None, *, cfg):
+    """The statics of a chunk of rolled-out lines (`_line_chunk` outputs): the eight
+    `_evaluate_batch` outputs of shape (Lc, L) (the cables_clear test, when `cfg` has a
+    diameter, on each sample's own kinematics: the carried wrap angles), then lam (int8)
+    and n (int16) (Lc, L, m).
+
+    A separate compiled function from the rollout: XLA's CPU fusion of the two into one
+    program costs more than the two apart (measured).
+    """
+    st = _evaluate_batch(robot, cfg, R, B, u, valid, lam, w, b, diam=diam)
+    return (*st, lam.astype(jnp.int8), n.astype(jnp.int16))
+
+
+#: Fewest lines a chunk holds before lines are cut into segments along their samples (a
+#: chunk of a few long lines would make the sequential scan the whole cost).
+_MIN_LINES = 64
+#: Samples per segment aimed at when lines are cut (so that as many lines as fit run at once).
+_MIN_SEGMENT = 128
+
+
+def _run_segments(fn, angles, states, chunk_size, ndev, mesh, progress, nkeep):
+    """Runs `fn` on groups of lines cut into segments of samples, the wrap state carried.
+
+    Each call sees one sample more than it reports, the last sample of the previous segment
+    (for the first segment, sample 0 twice), evaluated from the state after it: a zero step
+    that leaves the state as it is (as at the start of every leg), so that the step into
+    the segment is sub-stepped and certified as inside one rollout.
+
+    Args:
+        fn: the jitted chunk function; returns `nkeep` per-sample outputs, then the wrap
+            state (lam, n, w, valid) after each sample.
+        angles: (lines, L, 3); states: four (lines, m) arrays (lam, n, w, ok).
+        nkeep: outputs kept (0: only the state, legs A and B).
+
+    Returns:
+        The `nkeep` kept outputs of shape (lines, L, ...) (for nkeep = 0 the wrap state
+        (lam, n, w, valid) of shape (lines, L, m)).
+    """
+    from wrapjax._src.progress import progress_bar
+    from wrapjax._src.workspace.evaluate import _put
+
+    total, L = angles.shape[0], angles.shape[1]
+    lines = min(total, max(_MIN_LINES, chunk_size // _MIN_SEGMENT))
+    ngroups = -(-total // lines)
+    lines = -(-total // ngroups)
+    lines = -(-lines // ndev) * ndev
+    S = max(1, chunk_size // lines - 1)  # reported samples per call
+    outs = None
+    with progress_bar(total=total * L, disable=not progress, desc="workspace", unit="pose") as bar:
+        for g0 in range(0, total, lines):
+            g1 = min(total, g0 + lines)
+            pad = lines - (g1 - g0)
+            st = [np.asarray(x[g0:g1]) for x in states]
+            st = [np.concatenate([x, np.repeat(x[:1], pad, axis=0)]) for x in st]
+            ang = np.asarray(angles[g0:g1])
+            ang = np.concatenate([ang, np.repeat(ang[:1], pad, axis=0)])
+            for s0 in range(0, L, S):
+                s1 = min(L, s0 + S)
+                idx = np.concatenate([[max(s0 - 1, 0)], np.arange(s0, s1)])
+                idx = np.concatenate([idx, np.full(S + 1 - idx.size, s1 - 1)])
+                res = fn(*[_put(x, mesh) for x in (ang[:, idx], *st)])
+                res = [np.asarray(r) for r in res]
+                kept = res[:nkeep] if nkeep else res
+                if outs is None:
+                    outs = [np.empty((total, L) + r.shape[2:], r.dtype) for r in kept]
+                for o, r in zip(outs, kept, strict=True):
+                    o[g0:g1, s0:s1] = r[: g1 - g0, 1 : 1 + s1 - s0]
+                last = s1 - s0  # position of sample s1 - 1 in this call
+                st = [r[:, last] for r in res[nkeep:]]
+                bar.update((g1 - g0) * (s1 - s0))
+    return outs
 
 
 def _pad_paths(paths: np.ndarray, L: int) -> np.ndarray:
@@ -126,25 +184,24 @@ def _continuation(
     def run(paths, angles, states, desc):
         total, L = angles.shape[0], angles.shape[1]
         substeps = _substeps(paths, max_substep_deg)
+        bulk = desc == "C"
+
+        def fn(*xs):
+            out = _line_chunk(robot, *xs, kind=kind, substeps=substeps, max_step_rad=max_step_rad)
+            if not bulk:  # legs A and B: only the wrap state, the next leg's start
+                return out[1:5]
+            return (*_line_stats(robot, *out, diam=diam, cfg=cfg), *out[1:5])
+
+        if L > chunk_size // min(total, _MIN_LINES):
+            # Long lines: all lines (or as many as fit) at once, cut along the samples.
+            return _run_segments(
+                fn, angles, states, chunk_size, ndev, mesh, progress and bulk, 10 if bulk else 0
+            )
         most = max(1, chunk_size // L)
         nchunks = max(1, -(-total // most))
         chunk = -(-total // nchunks)  # balanced chunks: the last is barely padded
         chunk = -(-chunk // ndev) * ndev
-        bulk = desc == "C"
-
-        def fn(*xs):
-            return _line_chunk(
-                robot,
-                *xs,
-                diam=diam,
-                kind=kind,
-                cfg=cfg,
-                substeps=substeps,
-                max_step_rad=max_step_rad,
-                stats=bulk,
-                compact=bulk,
-            )
-
+        keep = slice(0, 10) if bulk else slice(None)
         return _run_chunks(
             fn,
             (angles, *states),
@@ -154,6 +211,7 @@ def _continuation(
             progress and bulk,
             "workspace",
             unit="line",
+            keep=keep,
         )
 
     zeros = np.zeros_like

@@ -34,14 +34,17 @@ from wrapjax._src.statics.structure import (
     LinkWeight,
     external_torque,
     straight_interference,
-    straight_structure_matrix,
 )
-from wrapjax._src.statics.tension import wrench_closure, wrench_feasible
+from wrapjax._src.statics.tension import wrench_feasible
 from wrapjax._src.workspace.evaluate import (
     _cables_clear,
+    _closure_columns,
+    _columns,
     _Config,
+    _cross_components,
     _on_link,
     _run_chunks,
+    _straight_columns,
     interference_bytes_per_pose,
 )
 from wrapjax._src.workspace.grids import OrientationGrid, _rot
@@ -57,6 +60,8 @@ __all__ = [
 #: Most branch combinations tried at one pose (each is one closure test; 3^7 = 2187 fits,
 #: 3^8 = 6561 does not, so enumerate handles at most 7 cables).
 MAX_COMBINATIONS = 4096
+#: Margins closer than this to the largest at a pose count as ties (the first is reported).
+_TIE = 1e-12
 #: Default budget for the working arrays of one enumerate chunk, bytes (1 GiB).
 DEFAULT_MEMORY_BUDGET_BYTES = 2**30
 
@@ -70,11 +75,12 @@ def bytes_per_combination(m: int, itemsize: int = 8) -> int:
     """Working bytes of one (pose, branch combination) in the compiled enumerate chunk.
 
     Calibrated against XLA's buffer assignment (`compiled.memory_analysis()`: temporaries and
-    outputs) on CPU: 377 bytes for m = 4 (closed-form closure) and 2950, 3570, 4238 bytes for
-    m = 5, 6, 7 (interior-point LP) in float64, half in float32. The estimate, itemsize x
-    (50 for m = 4, else 90 m - 50), is 6-9 % above those.
+    outputs) on CPU: 36, 33, 32 bytes for m = 4 with n_max = 0, 1, 2 (the closed-form
+    closure on the broadcast (pose, K, ..., K) grid of combinations) and 2988, 3609, 4281
+    bytes for m = 5, 6, 7 (interior-point LP) in float64, half in float32. The estimate,
+    itemsize x (5 for m = 4, else 90 m - 50), is 8-25 % above those.
     """
-    return int(itemsize) * (50 if m == 4 else 90 * m - 50)
+    return int(itemsize) * (5 if m == 4 else 90 * m - 50)
 
 
 class EnumeratePlan(NamedTuple):
@@ -179,53 +185,93 @@ def enumerate_plan(
     return EnumeratePlan(C, bpc, bpp, min(want, per_budget), budget, ibp)
 
 
-def _enumerate_pose(robot: Robot, cfg: _Config, R, options, combos, diam=None):
-    """Best branch combination at one pose: the `_evaluate` outputs of the best one, and its
-    (lam (m,) int8, n (m,) int16). cables_clear is the interference test of that combination
-    (its own leave points and wrap angles), not a search over combinations."""
+def _option_kinematics(robot: Robot, R, options):
+    """Kinematics of every cable under every per-cable branch option at one pose R (3, 3).
+
+    Returns:
+        (B (K, m, 3) leave points, u (K, m, 3) directions, valid (K, m) (the geometry is
+        valid and the leave point is on the link), w (K, m) wrap angles, rad, b (K, m)
+        pitches), option k being `options[k]` = (lam, n) for every cable.
+    """
     g = cable_geometries(robot, R)
     m = robot.m
-    cols, valids, kin = [], [], []
+    outs = []
     for lam_o, n_o in options:
         lam = jnp.full((m,), lam_o, jnp.int32)
         raw = lam_o * g.phi - g.beta
         w = jnp.where(lam_o == 0, 0.0, jnp.mod(raw, TWO_PI) + TWO_PI * n_o)
         out = pose_kinematics(robot, R, lam, w)
-        cols.append(jnp.cross(out.leave_point, out.direction))  # (m, 3)
-        valids.append(out.valid & _on_link(robot, R, out.leave_point))
-        kin.append((out.leave_point, out.wrap_angle, out.pitch))
-    cols = jnp.stack(cols, axis=1)  # (m, K, 3)
-    valids = jnp.stack(valids, axis=1)  # (m, K)
+        valid = out.valid & _on_link(robot, R, out.leave_point)
+        outs.append((out.leave_point, out.direction, valid, out.wrap_angle, out.pitch))
+    return tuple(jnp.stack(x) for x in zip(*outs, strict=True))
+
+
+def _enumerate_batch(robot: Robot, cfg: _Config, R, options, combos, diam=None):
+    """Best branch combination at each pose of a batch R (P, 3, 3): the `_evaluate`
+    outputs of the best one (P,), and its (lam (P, m) int8, n (P, m) int16).
+
+    The closure tests of all (pose, combination) pairs run in components on the whole
+    (P, C) batch (`_closure_columns`; each combination's columns gathered from the per-
+    option kinematics). cables_clear is the interference test of the best combination (its
+    own leave points and wrap angles), not a search over combinations."""
+    m = robot.m
+    K = len(options)
+    P = R.shape[0]
+    B, u, valid, w, b = jax.vmap(lambda Rp: _option_kinematics(robot, Rp, options))(R)
+    X, Y, Z = _cross_components(B, u)  # (P, K, m)
+    # Combination c = (k_0, ..., k_{m-1}) (itertools.product order, cable 0 slowest) as a
+    # (P, K, ..., K) grid: cable i's option varies along axis 1 + i, so each column is a
+    # broadcast of the per-option columns (no gather) and each minor is computed once per
+    # combination of the cables it involves.
+
+    def along(a, i):  # (P, K) -> (P, 1, .., K (axis 1 + i), .., 1)
+        return a.reshape((P,) + (1,) * i + (K,) + (1,) * (m - 1 - i))
+
+    cols = [(along(X[..., i], i), along(Y[..., i], i), along(Z[..., i], i)) for i in range(m)]
+    vc = along(valid[..., 0], 0)
+    for i in range(1, m):
+        vc = vc & along(valid[..., i], i)
+    closure, margin = _closure_columns(cols, cfg.margin_tol, cfg.rank_tol)
+    axes = tuple(range(1, m + 1))
+    score = jnp.where(vc, margin, -1.0)  # (P, K, ..., K)
+    score = jnp.broadcast_to(score, (P,) + (K,) * m).reshape(P, K**m)
+    # The best combination: the first (in itertools.product order) whose margin is within
+    # _TIE of the largest, so that combinations equal in exact arithmetic (symmetric
+    # robots) are not chosen by rounding.
+    top = jnp.max(score, axis=1, keepdims=True)
+    best = jnp.argmax(score >= top - _TIE, axis=1)  # (P,) flat combination index
+    adm = jnp.any(vc, axis=axes)
+    mw = jnp.maximum(jnp.take_along_axis(score, best[:, None], axis=1)[:, 0], 0.0)
+    clos = jnp.any(vc & closure, axis=axes)
     ar = jnp.arange(m)
-    Wc = cols[ar[None, :], combos]  # (C, m, 3)
-    vc = jnp.all(valids[ar[None, :], combos], axis=1)  # (C,)
-    res = jax.vmap(lambda W: wrench_closure(W.T, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol))(
-        Wc
-    )
-    score = jnp.where(vc, res.margin, -1.0)
-    best = jnp.argmax(score)
-    Wb = Wc[best].T
-    adm = jnp.any(vc)
-    mw = jnp.maximum(score[best], 0.0)
-    clos = jnp.any(vc & res.closure)
-    Wstraight = straight_structure_matrix(robot, R)
-    cc = wrench_closure(Wstraight, margin_tol=cfg.margin_tol, rank_tol=cfg.rank_tol)
-    free = ~jnp.any(straight_interference(robot, R))
+    cc, mc = _closure_columns(_columns(*_straight_columns(robot, R)), cfg.margin_tol, cfg.rank_tol)
+    free = ~jnp.any(jax.vmap(lambda Rp: straight_interference(robot, Rp))(R), axis=-1)
+    kb = combos[best]  # (P, m) option of each cable
     if cfg.bounds is None:
-        feas = jnp.zeros((), bool)
+        feas = jnp.zeros(best.shape, bool)
     else:
-        w_ext = external_torque(LinkWeight(*cfg.weight), R)
-        feas = wrench_feasible(Wb, w_ext, cfg.bounds[0], cfg.bounds[1]).feasible & adm
+        pi = jnp.arange(R.shape[0])[:, None]
+        Wb = jnp.stack([c[pi, kb, ar[None, :]] for c in (X, Y, Z)], axis=1)  # (P, 3, m)
+
+        def feasible(Wp, Rp):
+            w_ext = external_torque(LinkWeight(*cfg.weight), Rp)
+            return wrench_feasible(Wp, w_ext, cfg.bounds[0], cfg.bounds[1]).feasible
+
+        feas = jax.vmap(feasible)(Wb, R) & adm
     opt = jnp.asarray(np.array(options, dtype=np.int32))  # (K, 2): (lam, n) of each option
-    lam_best = opt[combos[best], 0].astype(jnp.int8)
-    n_best = opt[combos[best], 1].astype(jnp.int16)
+    lam_best = opt[kb, 0].astype(jnp.int8)
+    n_best = opt[kb, 1].astype(jnp.int16)
     if not cfg.interference:
-        clear = jnp.zeros((), bool)
+        clear = jnp.zeros(best.shape, bool)
     else:
-        kb = combos[best]  # (m,) option of each cable
-        Bb, wb, bb = (jnp.stack([k[j] for k in kin], axis=1)[ar, kb] for j in range(3))
-        clear = clos & _cables_clear(robot, cfg, R, Bb, opt[kb, 0], wb, bb, diam)
-    stats = (mw, clos, jnp.where(free, cc.margin, 0.0), cc.closure & free, free, adm, feas, clear)
+        pi = jnp.arange(R.shape[0])[:, None]
+        Bb, wb, bb = (x[pi, kb, ar[None, :]] for x in (B, w, b))
+
+        def one(Rp, Bp, lp, wp, bp):
+            return _cables_clear(robot, cfg, Rp, Bp, lp, wp, bp, diam)
+
+        clear = clos & jax.vmap(one)(R, Bb, opt[kb, 0], wb, bb)
+    stats = (mw, clos, jnp.where(free, mc, 0.0), cc & free, free, adm, feas, clear)
     return (*stats, lam_best, n_best)
 
 
@@ -238,7 +284,7 @@ def _enum_chunk(robot, axes, idx, diam=None, *, kind, cfg, options, N1, N2):
     )
     i0, i1, i2 = idx // (N1 * N2), (idx // N2) % N1, idx % N2
     R = _rot(kind, axes[0][i0], axes[1][i1], axes[2][i2])
-    return jax.vmap(lambda Rp: _enumerate_pose(robot, cfg, Rp, options, combos, diam))(R)
+    return _enumerate_batch(robot, cfg, R, options, combos, diam)
 
 
 def _enumerate(

@@ -91,6 +91,136 @@ def _evaluate(robot: Robot, cfg: _Config, R, B, u, valid, lam=None, w=None, b=No
     return mw, wrapping, mc, cc.closure & free, free, adm, feas, clear
 
 
+def _closure_columns(cols, margin_tol: float, rank_tol: float):
+    """`wrench_closure` of a batch of structure matrices given by their columns.
+
+    Args:
+        cols: m triples (x_i, y_i, z_i), the components of column i (torque per unit
+            tension) as arrays that broadcast together to the batch shape (...): a
+            combination of per-cable options can be given as arrays varying along
+            different axes, so nothing is gathered and each 3 x 3 minor is computed on
+            its own (smaller) broadcast shape.
+
+    The same quantities as `wrench_closure`: the rank measure sqrt(det(W W^T)) / |W|_F^3
+    (> rank_tol), then for m = 4 the cofactor null vector and its best min/max ratio
+    (> margin_tol). The ratio is scale-free, so the minors are taken of W itself rather than
+    of W / |W|_F (equal up to rounding). Written in components on whole arrays so that XLA
+    fuses it into elementwise loops instead of a batch of tiny 3 x 3 products. Other m: the
+    vmapped `wrench_closure` (interior-point LP).
+
+    Returns:
+        (closure (...,) bool, margin (...,) in [0, 1]).
+    """
+    m = len(cols)
+    if m != 4:
+        comps = jnp.broadcast_arrays(*[c for col in cols for c in col])
+        batch = comps[0].shape
+        W = jnp.stack(
+            [jnp.stack(comps[3 * i : 3 * i + 3], axis=-1) for i in range(m)], axis=-1
+        )  # (..., 3, m)
+        res = jax.vmap(lambda Wp: wrench_closure(Wp, margin_tol=margin_tol, rank_tol=rank_tol))(
+            W.reshape((-1, 3, m))
+        )
+        return res.closure.reshape(batch), res.margin.reshape(batch)
+    x, y, z = ([c[k] for c in cols] for k in range(3))
+
+    def s4(f):
+        return f(0) + f(1) + f(2) + f(3)
+
+    mxx, mxy, mxz = s4(lambda i: x[i] * x[i]), s4(lambda i: x[i] * y[i]), s4(lambda i: x[i] * z[i])
+    myy, myz, mzz = s4(lambda i: y[i] * y[i]), s4(lambda i: y[i] * z[i]), s4(lambda i: z[i] * z[i])
+    fro2 = mxx + myy + mzz
+    det = (
+        mxx * (myy * mzz - myz * myz)
+        + mxy * (myz * mxz - mxy * mzz)
+        + mxz * (mxy * myz - myy * mxz)
+    )
+    det = jnp.maximum(det, 0.0)
+    pos = fro2 > 0
+    f = jnp.where(pos, fro2, 1.0)
+    rm = jnp.where(pos, jnp.sqrt(det) / f**1.5, 0.0)
+    rank_ok = rm > rank_tol
+
+    def d3(i, j, k):  # det [c_i c_j c_k] = c_i . (c_j x c_k)
+        return (
+            x[i] * (y[j] * z[k] - z[j] * y[k])
+            + y[i] * (z[j] * x[k] - x[j] * z[k])
+            + z[i] * (x[j] * y[k] - y[j] * x[k])
+        )
+
+    v = [d3(1, 2, 3), -d3(0, 2, 3), d3(0, 1, 3), -d3(0, 1, 2)]
+    sgn = jnp.where(v[0] + v[1] + v[2] + v[3] >= 0, 1.0, -1.0)
+    v = [sgn * vi for vi in v]
+    vmax = jnp.maximum(jnp.maximum(v[0], v[1]), jnp.maximum(v[2], v[3]))
+    vmin = jnp.minimum(jnp.minimum(v[0], v[1]), jnp.minimum(v[2], v[3]))
+    ok = vmax > 0
+    margin = jnp.where(ok, jnp.maximum(vmin / jnp.where(ok, vmax, 1.0), 0.0), 0.0)
+    margin = jnp.where(rank_ok, margin, 0.0)
+    return rank_ok & (margin > margin_tol), margin
+
+
+def _columns(X, Y, Z):
+    """The m column triples of components X, Y, Z (..., m) (for `_closure_columns`)."""
+    return [(X[..., i], Y[..., i], Z[..., i]) for i in range(X.shape[-1])]
+
+
+def _cross_components(a, b):
+    """Components (x, y, z) of a x b for a, b (..., 3)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+def _straight_columns(robot: Robot, R):
+    """Straight-cable structure matrix columns (`straight_structure_matrix`) of a batch of
+    rotations R (..., 3, 3), as components (..., m) each."""
+    A = jnp.einsum("...ij,mj->...mi", R, robot.A_link)  # (..., m, 3) world attachments
+    d = robot.P - A
+    u = d / jnp.sqrt(jnp.sum(d * d, axis=-1, keepdims=True))
+    return _cross_components(A, u)
+
+
+def _evaluate_batch(
+    robot: Robot, cfg: _Config, R, B, u, valid, lam=None, w=None, b=None, diam=None
+):
+    """`_evaluate` over any leading batch shape (...): R (..., 3, 3), B, u (..., m, 3),
+    valid, lam, w, b (..., m); the same eight outputs of shape (...).
+
+    The two closure tests run in components on the whole batch (`_closure_columns`); the
+    interference, feasibility and cable-clearance tests are the per-pose functions, vmapped.
+    """
+    batch = R.shape[:-2]
+    m = B.shape[-2]
+    cw, mw = _closure_columns(_columns(*_cross_components(B, u)), cfg.margin_tol, cfg.rank_tol)
+    cc, mc = _closure_columns(_columns(*_straight_columns(robot, R)), cfg.margin_tol, cfg.rank_tol)
+    Rf = R.reshape((-1, 3, 3))
+    free = ~jnp.any(jax.vmap(lambda Rp: straight_interference(robot, Rp))(Rf), axis=-1)
+    free = free.reshape(batch)
+    adm = jnp.all(valid, axis=-1)
+    if cfg.bounds is None:
+        feas = jnp.zeros(batch, bool)
+    else:
+        W = jnp.swapaxes(jnp.cross(B, u), -1, -2).reshape((-1, 3, m))
+
+        def feasible(Wp, Rp):
+            w_ext = external_torque(LinkWeight(*cfg.weight), Rp)
+            return wrench_feasible(Wp, w_ext, cfg.bounds[0], cfg.bounds[1]).feasible
+
+        feas = jax.vmap(feasible)(W, Rf).reshape(batch) & adm
+    mw = jnp.where(adm, mw, 0.0)
+    mc = jnp.where(free, mc, 0.0)
+    wrapping = cw & adm
+    if cfg.interference:
+        flat = [x.reshape((-1,) + x.shape[len(batch) :]) for x in (B, lam, w, b)]
+        cl = jax.vmap(
+            lambda Rp, Bp, lp, wp, bp: _cables_clear(robot, cfg, Rp, Bp, lp, wp, bp, diam)
+        )(Rf, *flat)
+        clear = wrapping & cl.reshape(batch)
+    else:
+        clear = jnp.zeros(batch, bool)
+    return mw, wrapping, mc, cc & free, free, adm, feas, clear
+
+
 def _on_link(robot: Robot, R, B):
     if robot.L is None:
         return jnp.ones(B.shape[0], bool)

@@ -369,6 +369,44 @@ def test_gradients_match_central_differences():
     assert np.abs(fd).max() > 1e-3  # not trivially zero
 
 
+def test_track_gradients_match_central_differences():
+    """d (estimates) / d (lengths, a) through track's scan (implicit function theorem per
+    sample, no gradient through the warm start), at noisy lengths, against central
+    differences of re-tracked sequences."""
+    robot = _plain(wj.paper_robot())
+    s0 = wj.paper_initial_state(robot)
+    R = np.stack([_rz(0.02 * k) @ _ry(0.01 * k * k) for k in range(4)])
+    _, out = _rollout(robot, R, s0)
+    rng = np.random.default_rng(5)
+    L = np.asarray(out.length) + 0.01 * rng.normal(size=(4, 4))
+    c = jnp.asarray(rng.normal(size=(4, 3)))
+
+    def f(Lm, rob):
+        est = pose.track(rob, Lm, s0, R[0])[1]
+        return jnp.sum(c * pose.log_so3(est.R @ jnp.swapaxes(jnp.asarray(R), 1, 2))) + jnp.sum(
+            est.residual
+        )
+
+    gL, g_rob = jax.jit(jax.grad(f, argnums=(0, 1)))(jnp.asarray(L), robot)
+    h = 1e-6
+    a = float(robot.a)
+    pts_L, pts_rob = [], []
+    for idx in np.ndindex(L.shape):
+        for sign in (1, -1):
+            v = L.copy()
+            v[idx] += sign * h
+            pts_L.append(v)
+            pts_rob.append(robot)
+    for sign in (1, -1):
+        pts_L.append(L)
+        pts_rob.append(wj.Robot(a=a + sign * h, P=robot.P, rA=robot.rA, h=robot.h))
+    vals = np.asarray(jax.jit(jax.vmap(f))(jnp.asarray(np.stack(pts_L)), _stack(pts_rob)))
+    fd = (vals[0::2] - vals[1::2]) / (2 * h)
+    ad = np.concatenate([np.asarray(gL).ravel(), [float(g_rob.a)]])
+    np.testing.assert_allclose(ad, fd, rtol=1e-5, atol=1e-7)
+    assert np.abs(fd).max() > 1e-2
+
+
 def _bad(fn, key, text):
     with pytest.raises(pose.PoseInputError) as exc:
         fn()

@@ -154,3 +154,43 @@ def test_lines_cut_into_segments_give_the_same_map(monkeypatch):
     for f in ("wrapping", "conventional", "admissible", "feasible", "cables_clear", "lam", "n"):
         np.testing.assert_array_equal(getattr(cut, f), getattr(whole, f), err_msg=f)
     np.testing.assert_allclose(cut.margin, whole.margin, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("m", [4, 5])
+def test_batched_statics_equal_the_per_pose_functions(m):
+    # The component-wise closure on whole batches (`_evaluate_batch`) against the per-pose
+    # `_evaluate` (wrench_closure, straight_structure_matrix, ...) on random and degenerate
+    # (rank-deficient: all columns in one plane) structure matrices.
+    from wrapjax._src.workspace.evaluate import _Config, _evaluate, _evaluate_batch
+
+    rng = np.random.default_rng(m)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, m))
+    P = np.stack([30 * np.cos(ang), 30 * np.sin(ang), rng.uniform(-5, 5, m)], 1)
+    robot = wj.Robot(a=1.0, P=P, rA=rng.uniform(0, 2 * np.pi, m), h=rng.uniform(10, 20, m))
+    N = 300
+    q = rng.normal(size=(N, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+    B = rng.normal(size=(N, m, 3))
+    u = rng.normal(size=(N, m, 3))
+    B[:50, :, 2] = 0.0  # B x u along z only: rank 1
+    u[:50, :, 2] = 0.0
+    valid = rng.uniform(size=(N, m)) > 0.05
+    cfg = _Config(1e-9, 1e-6, None, (0.0, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81)))
+    per_pose = jax.jit(jax.vmap(lambda *a: _evaluate(robot, cfg, *a)))(R, B, u, valid)
+    batch = jax.jit(lambda *a: _evaluate_batch(robot, cfg, *a))(R, B, u, valid)
+    for k, (a, b) in enumerate(zip(per_pose, batch, strict=True)):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-12, err_msg=str(k))
+        else:
+            np.testing.assert_array_equal(b, a, err_msg=str(k))
+    assert np.asarray(per_pose[1]).any() and not np.asarray(per_pose[1])[:50].any()

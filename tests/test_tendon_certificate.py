@@ -18,12 +18,13 @@ from tests.mjcf_models import SITES_XML, WRAP_XML
 from wrapjax._src.tendon.certificate import (
     TendonStepBound,
     TendonStepCertificate,
-    _joint_world,
+    _frames,
+    _moving_ancestors,
+    _moving_world,
     certified_ok,
     tendon_step_bound,
     tendon_step_certificate,
 )
-from wrapjax._src.tree.kinematics import body_poses
 
 SUB = 100  # dense sub-samples per coarse step (the reference rollouts)
 
@@ -174,7 +175,10 @@ def test_joint_anchors_and_axes_match_mujoco(xml):
         m, model = mujoco.MjModel.from_xml_string(xml), wj.load_mjcf(xml)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(1)
-    f = jax.jit(lambda q: _joint_world(model, q, *body_poses(model, q)))
+    mov = _moving_ancestors(model)
+    f = jax.jit(
+        lambda q: [jnp.stack(x) for x in _moving_world(model, mov, _frames(model, mov), q)[1:]]
+    )
     for _ in range(4):
         q = m.qpos0.copy()
         mujoco.mj_integratePos(m, q, rng.normal(size=m.nv), 1.0)

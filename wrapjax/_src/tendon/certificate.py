@@ -91,15 +91,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wrapjax._src.tree.kinematics import (
-    body_poses,
-    matTvec,
-    matvec,
-    quat_mul,
-    quat_to_mat,
-    site_positions,
-    surface_frames,
-)
+from wrapjax._src.tree.kinematics import matTvec, matvec, quat_mul, quat_to_mat
 from wrapjax._src.tree.model import Model
 
 __all__ = [
@@ -231,27 +223,30 @@ def _joint_rates(model: Model, Q: jax.Array):
     rate sigma (slide, free translation; length) of every joint. Row 0: zeros."""
     T = Q.shape[0]
     dt = Q.dtype
-    w = jnp.zeros((T, model.njnt), dt)
-    sig = jnp.zeros((T, model.njnt), dt)
     if T < 2 or model.njnt == 0:
-        return w, sig
+        z = jnp.zeros((T, model.njnt), dt)
+        return z, z
     q0, q1 = Q[:-1], Q[1:]
-    qadr = np.asarray(model.jnt_qposadr, np.int64)
+    zero = jnp.zeros((T - 1,), dt)
+    w, sig = [], []
     for j, kind in enumerate(model.jnt_type):
-        a = int(qadr[j])
+        a = int(model.jnt_qposadr[j])
         if kind in ("hinge", "slide"):
             d = jnp.abs(q1[:, a] - q0[:, a])
-            w = w.at[1:, j].set(d) if kind == "hinge" else w
-            sig = sig.at[1:, j].set(d) if kind == "slide" else sig
+            w.append(d if kind == "hinge" else zero)
+            sig.append(d if kind == "slide" else zero)
         elif kind == "ball":
-            w = w.at[1:, j].set(_quat_angle(_unit4(q0[:, a : a + 4]), _unit4(q1[:, a : a + 4])))
+            w.append(_quat_angle(_unit4(q0[:, a : a + 4]), _unit4(q1[:, a : a + 4])))
+            sig.append(zero)
         else:  # free: world translation, then the rotation about the body origin
             d = q1[:, a : a + 3] - q0[:, a : a + 3]
-            sig = sig.at[1:, j].set(jnp.sqrt(jnp.sum(d * d, axis=-1)))
-            qa = _unit4(q0[:, a + 3 : a + 7])
-            qb = _unit4(q1[:, a + 3 : a + 7])
-            w = w.at[1:, j].set(_quat_angle(qa, qb))
-    return w, sig
+            sig.append(jnp.sqrt(jnp.sum(d * d, axis=-1)))
+            w.append(_quat_angle(_unit4(q0[:, a + 3 : a + 7]), _unit4(q1[:, a + 3 : a + 7])))
+    pad = jnp.zeros((1, model.njnt), dt)
+    return (
+        jnp.concatenate([pad, jnp.stack(w, axis=1)]),
+        jnp.concatenate([pad, jnp.stack(sig, axis=1)]),
+    )
 
 
 def _axis_angle_mat(axis: jax.Array, angle: jax.Array) -> jax.Array:
@@ -260,96 +255,153 @@ def _axis_angle_mat(axis: jax.Array, angle: jax.Array) -> jax.Array:
     return quat_to_mat(q)
 
 
-def _joint_world(model: Model, q: jax.Array, xpos: jax.Array, xmat: jax.Array):
-    """World anchor (njnt, 3) and unit axis (njnt, 3) of every joint at configuration q.
+def _mm(A: jax.Array, B: jax.Array) -> jax.Array:
+    """A B for (3, 3) matrices as elementwise products (no dot_general: cheap under vmap)."""
+    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
+
+def _moving_ancestors(model: Model) -> list[int]:
+    """Per body, its nearest ancestor-or-self with joints (0: the world)."""
+    has = set(model.jnt_body)
+    mov = [0] * model.nbody
+    for b in range(1, model.nbody):
+        mov[b] = b if b in has else mov[model.body_parent[b]]
+    return mov
+
+
+def _fixed_chain(model: Model, top: int, b: int):
+    """(R, p): the fixed transform from body `top`'s frame to body b's frame before its joints,
+    composing the body offsets of the bodies below `top` down to b (none of which, except b,
+    has joints)."""
+    chain = []
+    while b != top:
+        chain.append(b)
+        b = model.body_parent[b]
+    R = jnp.eye(3, dtype=model.body_pos.dtype)
+    p = jnp.zeros((3,), model.body_pos.dtype)
+    for c in reversed(chain):
+        p = p + matvec(R, model.body_pos[c])
+        R = R @ quat_to_mat(model.body_quat[c])
+    return R, p
+
+
+class _Frames(NamedTuple):
+    """The fixed (configuration-independent) parts of the moving-frame kinematics."""
+
+    pre: dict  # moving body -> (R, p) from its parent's moving frame to its pre-joint frame
+    site: tuple  # (nsite, 3, 3), (nsite, 3): site frames in their moving body's frame
+    surf: tuple  # (nsurf, 3, 3), (nsurf, 3): surface frames in their moving body's frame
+
+
+def _frames(model: Model, mov: list[int]) -> _Frames:
+    pre = {}
+    for b in sorted(set(model.jnt_body)):
+        if model.jnt_type[model.jnt_body.index(b)] == "free":
+            continue
+        pre[b] = _fixed_chain(model, mov[model.body_parent[b]], b)
+
+    def attach(bodies, pos, quat):
+        Rs, ps = [], []
+        for i, b in enumerate(bodies):
+            if mov[b] == b:
+                R, p = jnp.eye(3, dtype=pos.dtype), jnp.zeros((3,), pos.dtype)
+            else:
+                R, p = _fixed_chain(model, mov[b], b)
+            Rs.append(R @ quat_to_mat(quat[i]))
+            ps.append(p + matvec(R, pos[i]))
+        if not Rs:
+            return jnp.zeros((0, 3, 3), pos.dtype), jnp.zeros((0, 3), pos.dtype)
+        return jnp.stack(Rs), jnp.stack(ps)
+
+    return _Frames(
+        pre,
+        attach(model.site_body, model.site_pos, model.site_quat),
+        attach(model.wrap_body, model.wrap_pos, model.wrap_quat),
+    )
+
+
+def _moving_world(model: Model, mov: list[int], fr: _Frames, q: jax.Array):
+    """World frames of the moving bodies and every joint's world anchor and axis at q.
 
     A body's joints act in order, each in the frame reached before it (mj_kinematics): that
-    frame is the parent's world frame composed with the body offset and the earlier joints.
+    frame is the parent's moving frame composed with the fixed offsets and the earlier joints.
     A free joint's anchor is its body's origin (its axis is unused).
+
+    Returns:
+        ``(frames, anchor, axis)``: dict body -> (R (3, 3), p (3,)) for the world (0) and the
+        moving bodies; (njnt,) lists of (3,) anchors and axes.
     """
-    njnt = model.njnt
-    dt = xpos.dtype
-    anchor = jnp.zeros((njnt, 3), dt)
-    axis = jnp.zeros((njnt, 3), dt)
-    jt, jb = model.jnt_type, model.jnt_body
-    qadr = np.asarray(model.jnt_qposadr, np.int64)
-    qpos0 = model.qpos0
-    free = [j for j in range(njnt) if jt[j] == "free"]
-    if free:
-        fi = np.asarray(free, np.int64)
-        anchor = anchor.at[fi].set(xpos[np.asarray([jb[j] for j in free], np.int64)])
-    bodies = sorted({jb[j] for j in range(njnt) if jt[j] != "free"})
-    if not bodies:
-        return anchor, axis
-    row = {b: i for i, b in enumerate(bodies)}
-    bi = np.asarray(bodies, np.int64)
-    par = np.asarray([model.body_parent[b] for b in bodies], np.int64)
-    # Frame before the body's first joint.
-    p = xpos[par] + matvec(xmat[par], model.body_pos[bi])
-    R = jnp.sum(xmat[par][:, :, :, None] * quat_to_mat(model.body_quat[bi])[:, None, :, :], -2)
-    slots: dict[int, list[int]] = {}
-    for j in range(njnt):
-        if jt[j] != "free":
-            slots.setdefault(j - min(k for k in range(njnt) if jb[k] == jb[j]), []).append(j)
-    for k in sorted(slots):
-        js = np.asarray(slots[k], np.int64)
-        r = np.asarray([row[jb[j]] for j in slots[k]], np.int64)
-        Rj, pj = R[r], p[r]
-        anchor = anchor.at[js].set(pj + matvec(Rj, model.jnt_pos[js]))
-        axis = axis.at[js].set(matvec(Rj, model.jnt_axis[js]))
-        # The joint's own transform, then the frame after it.
-        jp = jnp.zeros((len(js), 3), dt)
-        jm = jnp.broadcast_to(jnp.eye(3, dtype=dt), (len(js), 3, 3))
-        kinds = [jt[j] for j in slots[k]]
-        a = qadr[js]
-        hinge = np.asarray([t == "hinge" for t in kinds])
-        slide = np.asarray([t == "slide" for t in kinds])
-        ball = np.asarray([t == "ball" for t in kinds])
-        if hinge.any():
-            hm = _axis_angle_mat(model.jnt_axis[js[hinge]], q[a[hinge]] - qpos0[a[hinge]])
-            jm = jm.at[np.flatnonzero(hinge)].set(hm)
-        if ball.any():
-            bq = _unit4(q[a[ball][:, None] + np.arange(4)])
-            jm = jm.at[np.flatnonzero(ball)].set(quat_to_mat(bq))
-        rotating = hinge | ball
-        if rotating.any():
-            ri = np.flatnonzero(rotating)
-            anc = model.jnt_pos[js[rotating]]
-            jp = jp.at[ri].set(anc - matvec(jm[ri], anc))
-        if slide.any():
-            si = np.flatnonzero(slide)
-            jp = jp.at[si].set(model.jnt_axis[js[slide]] * (q[a[slide]] - qpos0[a[slide]])[:, None])
-        p = p.at[r].set(pj + matvec(Rj, jp))
-        R = R.at[r].set(jnp.sum(Rj[:, :, :, None] * jm[:, None, :, :], -2))
-    return anchor, axis
+    dt = model.body_pos.dtype
+    frames = {0: (jnp.eye(3, dtype=dt), jnp.zeros((3,), dt))}
+    anchor = [None] * model.njnt
+    axis = [None] * model.njnt
+    joints_of: dict[int, list[int]] = {}
+    for j, b in enumerate(model.jnt_body):
+        joints_of.setdefault(b, []).append(j)
+    for b in sorted(joints_of):
+        js = joints_of[b]
+        if model.jnt_type[js[0]] == "free":
+            a = int(model.jnt_qposadr[js[0]])
+            frames[b] = (quat_to_mat(_unit4(q[a + 3 : a + 7])), q[a : a + 3])
+            anchor[js[0]] = q[a : a + 3]
+            axis[js[0]] = jnp.zeros((3,), dt)
+            continue
+        Rp, pp = frames[mov[model.body_parent[b]]]
+        R0, p0 = fr.pre[b]
+        R, p = _mm(Rp, R0), pp + matvec(Rp, p0)
+        for j in js:
+            kind = model.jnt_type[j]
+            a = int(model.jnt_qposadr[j])
+            anc, ax = model.jnt_pos[j], model.jnt_axis[j]
+            anchor[j] = p + matvec(R, anc)
+            axis[j] = matvec(R, ax)
+            if kind == "slide":
+                p = p + axis[j] * (q[a] - model.qpos0[a])
+                continue
+            if kind == "hinge":
+                Rj = _axis_angle_mat(ax, q[a] - model.qpos0[a])
+            else:
+                Rj = quat_to_mat(_unit4(q[a : a + 4]))
+            p = p + matvec(R, anc - matvec(Rj, anc))
+            R = _mm(R, Rj)
+        frames[b] = (R, p)
+    return frames, anchor, axis
 
 
-def _sample_geometry(model: Model, plan: _Plan, q: jax.Array):
+def _sample_geometry(model: Model, plan: _Plan, mov, fr: _Frames, q: jax.Array):
     """At one configuration: local end points (nwrap, 3) x 2 and the (end point, joint)
     distances (nrot,)."""
-    poses = body_poses(model, q)
-    sites = site_positions(model, poses)
-    gpos, gmat = surface_frames(model, poses)
+    frames, anchor, axis = _moving_world(model, mov, fr, q)
     ws = model.wrap_segments
-    surf = np.asarray([w.surface for w in ws], np.int64)
-    s0 = np.asarray([w.site0 for w in ws], np.int64)
-    s1 = np.asarray([w.site1 for w in ws], np.int64)
-    c, R = gpos[surf], gmat[surf]
-    p0 = matTvec(R, sites[s0] - c)
-    p1 = matTvec(R, sites[s1] - c)
+    s0 = [w.site0 for w in ws]
+    s1 = [w.site1 for w in ws]
+    used = sorted(set(s0) | set(s1))
+    pl = fr.site[1]
+    site = {
+        k: frames[mov[model.site_body[k]]][1] + matvec(frames[mov[model.site_body[k]]][0], pl[k])
+        for k in used
+    }
+    Rs, ps = fr.surf
+    p0, p1 = [], []
+    for w in ws:
+        b = model.wrap_body[w.surface]
+        Rb, pb = frames[mov[b]]
+        c = pb + matvec(Rb, ps[w.surface])
+        R = _mm(Rb, Rs[w.surface])
+        p0.append(matTvec(R, site[w.site0] - c))
+        p1.append(matTvec(R, site[w.site1] - c))
+    p0, p1 = jnp.stack(p0), jnp.stack(p1)
     if plan.rot_pairs.shape[0] == 0:
         return p0, p1, jnp.zeros((0,), q.dtype)
-    anchor, axis = _joint_world(model, q, poses.xpos, poses.xmat)
-    pt, jn = plan.rot_pairs[:, 0], plan.rot_pairs[:, 1]
-    ends = np.stack([s0, s1], axis=1).reshape(-1)  # end point 2 w + e -> its site
-    x = sites[ends[pt]] - anchor[jn]
-    u = axis[jn]
-    cx = x[:, 1] * u[:, 2] - x[:, 2] * u[:, 1]
-    cy = x[:, 2] * u[:, 0] - x[:, 0] * u[:, 2]
-    cz = x[:, 0] * u[:, 1] - x[:, 1] * u[:, 0]
-    d_axis = jnp.sqrt(cx * cx + cy * cy + cz * cz)
-    d_ball = jnp.sqrt(jnp.sum(x * x, axis=-1))
-    return p0, p1, jnp.where(jnp.asarray(plan.rot_ball), d_ball, d_axis)
+    ends = [k for w in ws for k in (w.site0, w.site1)]  # end point 2 w + e -> its site
+    d = []
+    for (pt, jn), ball in zip(plan.rot_pairs.tolist(), plan.rot_ball.tolist(), strict=True):
+        x = site[ends[pt]] - anchor[jn]
+        if ball:
+            d.append(jnp.sqrt(jnp.sum(x * x)))
+        else:
+            d.append(jnp.sqrt(jnp.sum(_cross(x, axis[jn]) ** 2)))
+    return p0, p1, jnp.stack(d)
 
 
 def _gronwall(W: jax.Array, C: jax.Array) -> jax.Array:
@@ -358,6 +410,13 @@ def _gronwall(W: jax.Array, C: jax.Array) -> jax.Array:
     Ws = jnp.where(small, 1.0, W)
     f = jnp.where(small, 1.0 + 0.5 * W + W * W / 6.0, jnp.expm1(Ws) / Ws)
     return C * f
+
+
+def _sum_matrix(pairs: np.ndarray, npt: int, dtype) -> jax.Array:
+    """(npair, npt) 0/1 matrix summing pair values into their end points."""
+    A = np.zeros((pairs.shape[0], npt))
+    A[np.arange(pairs.shape[0]), pairs[:, 0]] = 1.0
+    return jnp.asarray(A, dtype)
 
 
 def _motion(model: Model, plan: _Plan, Q: jax.Array, dist: jax.Array) -> jax.Array:
@@ -370,16 +429,16 @@ def _motion(model: Model, plan: _Plan, Q: jax.Array, dist: jax.Array) -> jax.Arr
     C0 = jnp.zeros((T, npt), dt)
     C1 = jnp.zeros((T, npt), dt)
     if plan.rot_pairs.shape[0]:
-        pt, jn = plan.rot_pairs[:, 0], plan.rot_pairs[:, 1]
-        wr = w[:, jn]  # (T, nrot)
+        A = _sum_matrix(plan.rot_pairs, npt, dt)
+        wr = w[:, plan.rot_pairs[:, 1]]  # (T, nrot)
         d_prev = jnp.concatenate([dist[:1], dist[:-1]])
-        W = W.at[:, pt].add(wr)
-        C0 = C0.at[:, pt].add(wr * d_prev)
-        C1 = C1.at[:, pt].add(wr * dist)
+        W = wr @ A
+        C0 = (wr * d_prev) @ A
+        C1 = (wr * dist) @ A
     if plan.lin_pairs.shape[0]:
-        pt, jn = plan.lin_pairs[:, 0], plan.lin_pairs[:, 1]
-        C0 = C0.at[:, pt].add(sig[:, jn])
-        C1 = C1.at[:, pt].add(sig[:, jn])
+        lin = sig[:, plan.lin_pairs[:, 1]] @ _sum_matrix(plan.lin_pairs, npt, dt)
+        C0 = C0 + lin
+        C1 = C1 + lin
     return jnp.minimum(_gronwall(W, C0), _gronwall(W, C1))
 
 
@@ -490,7 +549,9 @@ def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
         z = jnp.zeros((T, 0), dt)
         return TendonStepBound(z, z, z, z, z, z, jnp.zeros((T, 0), bool))
     plan = _plan(model)
-    p0, p1, dist = jax.vmap(lambda q: _sample_geometry(model, plan, q))(Q)
+    mov = _moving_ancestors(model)
+    fr = _frames(model, mov)
+    p0, p1, dist = jax.vmap(lambda q: _sample_geometry(model, plan, mov, fr, q))(Q)
     D = _motion(model, plan, Q, dist).reshape(T, nw, 2)
     D0, D1 = D[..., 0], D[..., 1]
 

@@ -13,11 +13,15 @@ of `wrapjax.paper_robot()` from `wrapjax.paper_initial_state()`):
 * loss_f32/f64 and grad_f32/f64: a scalar loss over the rollout and its gradient w.r.t.
   (P, h, rA);
 * workspace: rows of benchmarks/bench_workspace.py's run(sizes, smoke), where present;
+* pose (issue 10): poses/s of jit(vmap(wrapjax.track)) over B trajectories and of
+  jit(vmap(wrapjax.pose_from_lengths)) over all B * T samples, next to the rollout's on the same
+  poses (benchmarks/bench_pose.py's cases), float32 and float64, in interleaved rounds;
 * compile: the compile time of each jitted entry point.
 
 Timed runs are interleaved (round robin over the cases of a size: wrapjax, peers, wrapjax,
 ...), so that every case sees the same machine load, and throughput and ratios are taken from
-each case's best round (these machines are shared and noisy; the CPU model is recorded with the
+each case's best round (9 rounds by default; half as many at 10^6 poses and more; these
+machines are shared and noisy, so the CPU model and the load average are recorded with the
 results); each run is timed in wall-clock and in process CPU time. Compile time
 (lower + compile) is reported apart from run time. Peak memory is the peak resident set
 during a case's runs above the resident set before them (sampled every 2 ms).
@@ -58,6 +62,8 @@ FULL_SIZES = [(1, 10_000), (10, 1_000), (100, 1_000), (1_000, 100), (10_000, 100
 SMOKE_SIZES = [(4, 25)]
 TARGET_SIZE = (100, 1_000)
 WORKSPACE_SIZES = (10**5,)  # poses of the workspace sweep (bench_workspace.run)
+POSE_SIZE, POSE_SMOKE_SIZE = (100, 1_000), (2, 25)  # B x T of the pose rows (issue 10)
+POSE_GUESS_RAD = 0.05  # pose_from_lengths: each guess is the true rotation turned by this
 
 
 # --------------------------------------------------------------------------- measurement
@@ -325,6 +331,7 @@ def bench_size(B, T, repeats, smoke, skip, rss):
             cable_poses=B * T * m,
             compile_s=c["compile_s"],
             compile_cpu_s=c["compile_cpu_s"],
+            rounds=repeats,
             wall=[],
             cpu=[],
             rss_peak_delta=0,
@@ -358,6 +365,92 @@ def bench_size(B, T, repeats, smoke, skip, rss):
         r["rss_peak_delta_mb"] = r.pop("rss_peak_delta") / 2**20
         out.append(r)
     return out, check
+
+
+# --------------------------------------------------------------------------- pose (issue 10)
+
+
+def bench_pose(smoke: bool, repeats: int):
+    """Poses/s of `track` and `pose_from_lengths` next to the rollout's, interleaved rounds.
+
+    On benchmarks/bench_pose.py's cases (the paper robot, trajectory 1 with a small random
+    tilt per trajectory, B x T): rollout = jit(vmap(rollout)) over B; track =
+    jit(vmap(track)) over B from the rollout's lengths (warm start along each trajectory);
+    pose_from_lengths = jit(vmap(pose_from_lengths)) over all B * T samples, each from the true
+    wrap state and a guess turned by POSE_GUESS_RAD about x (transitions=False, as in
+    bench_pose.run). Compile time (lower + compile) apart; each figure the best of `repeats`
+    interleaved rounds (rollout, track, pose_from_lengths, rollout, ...).
+
+    Returns (rows, skipped reason or None).
+    """
+    try:
+        import bench_pose  # noqa: PLC0415
+    except ImportError as exc:
+        return [], f"benchmarks/bench_pose.py not importable ({exc}); pose rows skipped"
+    B, T = POSE_SMOKE_SIZE if smoke else POSE_SIZE
+    rows = []
+    for name in ("float32",) if smoke else ("float32", "float64"):
+        dtype = jnp.dtype(name)
+        robot, R, s0 = bench_pose._cases(B, T, dtype)
+        roll = jax.jit(jax.vmap(wrapjax.rollout, in_axes=(None, 0, 0)))
+        c_roll, tc_roll, _ = _compile(roll, robot, R, s0)
+        _, out = c_roll(robot, R, s0)
+        targs = (robot, out.length, s0, R[:, 0])
+        trk = jax.jit(jax.vmap(wrapjax.track, in_axes=(None, 0, 0, 0)))
+        c_trk, tc_trk, _ = _compile(trk, *targs)
+        m = robot.m
+        st = wrapjax.WrapState(
+            out.lam.reshape(-1, m),
+            out.n.reshape(-1, m),
+            out.wrap_angle.reshape(-1, m),
+            out.valid.reshape(-1, m),
+        )
+        Rf = R.reshape(-1, 3, 3)
+        Rg = jnp.einsum("ij,tjk->tik", wrapjax.rot_x(jnp.asarray(POSE_GUESS_RAD, dtype)), Rf)
+        pargs = (robot, out.length.reshape(-1, m), st, Rg)
+        pfl = jax.jit(
+            jax.vmap(
+                lambda rob, L, s, g: wrapjax.pose_from_lengths(rob, L, s, g, transitions=False),
+                in_axes=(None, 0, 0, 0),
+            )
+        )
+        c_pfl, tc_pfl, _ = _compile(pfl, *pargs)
+        runs = {
+            "rollout": lambda c=c_roll, a=(robot, R, s0): _block(c(*a)),
+            "track": lambda c=c_trk, a=targs: _block(c(*a)),
+            "pose_from_lengths": lambda c=c_pfl, a=pargs: _block(c(*a)),
+        }
+        outs = {k: f() for k, f in runs.items()}  # warm-up
+        best = dict.fromkeys(runs, math.inf)
+        for _ in range(repeats):
+            for k, f in runs.items():
+                _, w, _ = _timed(f)
+                best[k] = min(best[k], w)
+        tout = outs["track"][1]
+        est = outs["pose_from_lengths"]
+        n = B * T
+        rows.append(
+            dict(
+                dtype=name,
+                B=B,
+                T=T,
+                poses=n,
+                rounds=repeats,
+                rollout_poses_per_s=n / best["rollout"],
+                track_poses_per_s=n / best["track"],
+                pose_from_lengths_poses_per_s=n / best["pose_from_lengths"],
+                track_vs_rollout=best["rollout"] / best["track"],
+                pose_from_lengths_vs_rollout=best["rollout"] / best["pose_from_lengths"],
+                rollout_compile_s=tc_roll,
+                track_compile_s=tc_trk,
+                pose_from_lengths_compile_s=tc_pfl,
+                track_converged=float(np.mean(np.asarray(tout.converged))),
+                track_max_error_rad=bench_pose._rotation_error_rad(tout.R, R),
+                pose_from_lengths_converged=float(np.mean(np.asarray(est.converged))),
+                pose_from_lengths_max_error_rad=bench_pose._rotation_error_rad(est.R, Rf),
+            )
+        )
+    return rows, None
 
 
 # --------------------------------------------------------------------------- compile times
@@ -505,23 +598,24 @@ def write_markdown(path, doc):
     )
     L.append(
         f"Load average at start / end: {doc['loadavg_start']} / {doc['loadavg_end']}. "
-        f"{doc['repeats']} interleaved rounds (every case once per round, in turn: wrapjax, "
-        "peers, wrapjax, ...); throughput and ratios from the best (min) round, times shown "
-        "as min [median - max] of wall-clock time. "
+        f"{doc['repeats']} interleaved rounds at each size (every case once per round, in turn: "
+        "wrapjax, peers, wrapjax, ...; the rounds column says how many, half as many at 10^6 "
+        "poses and more); throughput and ratios from the best (min) round of each case, times "
+        "shown as min [median - max] of wall-clock time; compile time apart. "
         f"Command: `{doc['command']}`. Total {doc['total_s']:.0f} s."
     )
     L += [
         "",
         "## Throughput",
         "",
-        "| case | dtype | B x T | run ms (min [median-max]) | cpu ms (median) | "
+        "| case | dtype | B x T | rounds | run ms (min [median-max]) | cpu ms (median) | "
         "Mcable-poses/s | compile s | peak MB |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in doc["results"]:
         w = r["wall_s"]
         L.append(
-            f"| {r['name']} | {r['dtype']} | {r['B']} x {r['T']} | "
+            f"| {r['name']} | {r['dtype']} | {r['B']} x {r['T']} | {r['rounds']} | "
             f"{1e3 * w['min']:.2f} [{1e3 * w['median']:.2f}-{1e3 * w['max']:.2f}] | "
             f"{1e3 * r['cpu_s']['median']:.2f} | {r['cable_poses_per_s'] / 1e6:.3g} | "
             f"{_fmt(r['compile_s'])} | {_fmt(r['peak_mem_mb'])} |"
@@ -549,6 +643,33 @@ def write_markdown(path, doc):
         L.append(
             f"| {c['entry']} | {c['dtype']} | {c['compile_s']:.2f} | {c['compile_cpu_s']:.2f} |"
         )
+    L += [
+        "",
+        "## Pose from lengths and tracking (issue 10)",
+        "",
+        "Poses/s (best of the interleaved rounds rollout, track, pose_from_lengths, ...), "
+        "compile s apart; see `bench_pose` in run.py. Target: track / rollout >= 1/3.",
+        "",
+    ]
+    if doc.get("pose"):
+        L += [
+            "| dtype | B x T | rounds | rollout poses/s | track poses/s | track / rollout | "
+            "pose_from_lengths poses/s | pose_from_lengths / rollout | compile s (rollout, "
+            "track, pose_from_lengths) | track converged, max error rad | pose_from_lengths "
+            "converged, max error rad |",
+            "|" + " --- |" * 11,
+        ]
+        for r in doc["pose"]:
+            L.append(
+                f"| {r['dtype']} | {r['B']} x {r['T']} | {r['rounds']} | "
+                f"{r['rollout_poses_per_s']:.3g} | {r['track_poses_per_s']:.3g} | "
+                f"{r['track_vs_rollout']:.3g} | {r['pose_from_lengths_poses_per_s']:.3g} | "
+                f"{r['pose_from_lengths_vs_rollout']:.3g} | {r['rollout_compile_s']:.2f}, "
+                f"{r['track_compile_s']:.2f}, {r['pose_from_lengths_compile_s']:.2f} | "
+                f"{r['track_converged']:.3g}, {r['track_max_error_rad']:.2g} | "
+                f"{r['pose_from_lengths_converged']:.3g}, "
+                f"{r['pose_from_lengths_max_error_rad']:.2g} |"
+            )
     L += ["", "## Workspace sweep", ""]
     if doc["workspace"]:
         keys = sorted({k for r in doc["workspace"] for k in r})
@@ -616,7 +737,7 @@ def main(argv=None):
     )
     ap.add_argument("--repeats", type=int, default=None, help="timed runs per case and size")
     ap.add_argument("--sizes", default=None, help="e.g. 100x1000,1000x100 (default: all)")
-    ap.add_argument("--skip", default="", help="comma list among mjx,compile,workspace")
+    ap.add_argument("--skip", default="", help="comma list among mjx,compile,pose,workspace")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     out = default_out_dir(args.smoke) if args.out is None else Path(args.out)
@@ -628,6 +749,8 @@ def main(argv=None):
     skip = {k: f"{k} skipped (--skip)" for k in args.skip.split(",") if k}
     if args.smoke and "mjx" not in skip:
         skip["mjx"] = "mjx skipped in --smoke (its compile alone takes ~10 s)"
+    if args.smoke and "pose" not in skip:
+        skip["pose"] = "pose rows skipped in --smoke (compiling track and pose_from_lengths: ~20 s)"
     rss = _RssSampler()
     doc = {
         "machine": machine_info(),
@@ -658,6 +781,19 @@ def main(argv=None):
     t_c = time.perf_counter()
     doc["compile"] = [] if "compile" in skip else bench_compile(args.smoke)
     print(f"[bench] compile times ({time.perf_counter() - t_c:.1f} s)", flush=True)
+    t_p = time.perf_counter()
+    pose, why = ([], skip["pose"]) if "pose" in skip else bench_pose(args.smoke, repeats)
+    if why:
+        skip["pose"] = why
+    doc["pose"] = pose
+    print(f"[bench] pose rows ({time.perf_counter() - t_p:.1f} s)", flush=True)
+    for r in pose:
+        print(
+            f"  {r['dtype']}: rollout {r['rollout_poses_per_s']:.3g}, track "
+            f"{r['track_poses_per_s']:.3g} ({r['track_vs_rollout']:.3g} x), pose_from_lengths "
+            f"{r['pose_from_lengths_poses_per_s']:.3g} poses/s",
+            flush=True,
+        )
     ws, why = ([], skip["workspace"]) if "workspace" in skip else bench_workspace(args.smoke)
     if why:
         skip["workspace"] = why

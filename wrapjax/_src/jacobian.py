@@ -10,12 +10,19 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["jacobian_closed_form", "hat", "jacobian_autodiff"]
+__all__ = ["jacobian_closed_form", "jacobian_closed_form_components", "hat", "jacobian_autodiff"]
 
 
 def jacobian_closed_form(B_world: jax.Array, u_world: jax.Array) -> jax.Array:
     """Row of d length / d omega (3,): `-(B x u)`, B from the joint centre, u towards P."""
     return -jnp.cross(B_world, u_world)
+
+
+def jacobian_closed_form_components(B_world, u_world):
+    """`jacobian_closed_form` on triples of component arrays (each of any one shape):
+    (-(B x u)_x, -(B x u)_y, -(B x u)_z), so that a batch fuses into elementwise loops."""
+    (bx, by, bz), (ux, uy, uz) = B_world, u_world
+    return (bz * uy - by * uz, bx * uz - bz * ux, by * ux - bx * uy)
 
 
 def hat(v: jax.Array) -> jax.Array:

@@ -20,9 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wrapjax._src.jacobian import jacobian_closed_form
-from wrapjax._src.kernels.link_geometry import CableGeometry, to_world_components
-from wrapjax._src.kernels.link_wrap import cable_kinematics_components, wrap_transition
+from wrapjax._src.jacobian import jacobian_closed_form_components
+from wrapjax._src.kernels.link_geometry import CableGeometry, acos, to_world_components
+from wrapjax._src.kernels.link_wrap import cable_kinematics_components, lift_phi, transition_core
 from wrapjax._src.robot import Robot
 from wrapjax._src.rotations import interpolate_rotations, validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries
@@ -110,10 +110,15 @@ def step_bound(robot: Robot, R: jax.Array, geom: CableGeometry) -> StepBound:
     and the step is not certified. Sample 0 (evaluated from the given state at R[0]) has a
     zero step.
     """
-    tr = jnp.einsum("tij,tij->t", R[:-1], R[1:])  # trace(R[t-1]^T R[t])
+    # Elementwise sums over the 9 (3) components rather than small dot products, so that XLA
+    # fuses them into one loop: trace(R[t-1]^T R[t]) and (R[t-1]^T R[t])[2, 2].
+    R0, R1 = R[:-1], R[1:]
+    rzz = R0[:, 0, 2] * R1[:, 0, 2] + R0[:, 1, 2] * R1[:, 1, 2] + R0[:, 2, 2] * R1[:, 2, 2]
+    tr = rzz
+    for j in range(2):
+        tr = tr + R0[:, 0, j] * R1[:, 0, j] + R0[:, 1, j] * R1[:, 1, j] + R0[:, 2, j] * R1[:, 2, j]
     c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    theta = jnp.arccos(c)
-    rzz = jnp.einsum("ti,ti->t", R[:-1, :, 2], R[1:, :, 2])  # (R[t-1]^T R[t])[2, 2]
+    theta = acos(c)
     # (R^T R')_zz = cos(theta) + (1 - cos(theta)) k_z^2; tiny steps: take |k_z| = |k_perp| = 1.
     resolved = (1.0 - c) > 1e-9
     kz2 = jnp.clip((rzz - c) / jnp.where(resolved, 1.0 - c, 1.0), 0.0, 1.0)
@@ -134,23 +139,32 @@ def step_bound(robot: Robot, R: jax.Array, geom: CableGeometry) -> StepBound:
 
 
 def _transition_scan(state0: WrapState, phi, beta, outside, cert: Certificate, max_step_rad):
-    """Runs the discrete recurrence over samples; returns (final state, per-sample states)."""
+    """Runs the discrete recurrence over samples; returns (final state, per-sample states).
+
+    The arithmetic is that of `wrap_transition` (`transition_core`); the lift of phi next to
+    the previous sample's (free cables) and the flags are computed beforehand, in parallel.
+    """
     # phi at the previous sample (sample 0: the state is given at this pose, a zero step).
-    phi_prev = jnp.concatenate([phi[:1], phi[:-1]])
+    phi_free = jnp.concatenate([phi[:1], lift_phi(phi[1:], phi[:-1])])
+    good_wrapped = outside & cert.wrapped
+    good_free = outside & cert.free
 
     def body(s: WrapState, xs):
-        phi_t, phi_prev_t, beta_t, out_t, cert_wrapped_t, cert_free_t = xs
-        tr = wrap_transition(s.lam, s.w, phi_t, beta_t, max_step_rad, phi_prev=phi_prev_t)
-        cert_t = jnp.where(s.lam != 0, cert_wrapped_t, cert_free_t)
+        phi_t, beta_t, phi_free_t, out_t, good_wrapped_t, good_free_t = xs
+        lam_f, w_t, n_f, amb = transition_core(
+            s.lam.astype(phi_t.dtype), s.w, phi_t, beta_t, phi_free_t, max_step_rad
+        )
+        good = jnp.where(s.lam != 0, good_wrapped_t, good_free_t)
         # Where the base point is inside the cylinder the state is held and marked lost.
-        lam = jnp.where(out_t, tr.lam, s.lam)
-        w = jnp.where(out_t, tr.w, s.w)
-        n = jnp.where(out_t, tr.n, s.n)
-        ok = s.ok & out_t & cert_t & ~tr.ambiguous
+        lam = jnp.where(out_t, lam_f.astype(jnp.int32), s.lam)
+        w = jnp.where(out_t, w_t, s.w)
+        n = jnp.where(out_t, n_f.astype(jnp.int32), s.n)
+        ok = s.ok & good & ~amb
         new = WrapState(lam, n, w.astype(s.w.dtype), ok)
         return new, new
 
-    xs = (phi, phi_prev, beta, outside, cert.wrapped, cert.free)
+    xs = (phi, beta, phi_free, outside, good_wrapped, good_free)
+    # (Unrolling the loop makes it slower on CPU: measured 2x to 400x with unroll=4 to 16.)
     return jax.lax.scan(body, state0, xs)
 
 
@@ -163,9 +177,8 @@ def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
     length, w, B_i, u_i, b = cable_kinematics_components(geom, robot.a, lam, w_state)
     B = to_world_components(B_i, robot.rA, robot.h, R, point=True)
     u = to_world_components(u_i, robot.rA, robot.h, R, point=False)
-    B = jnp.stack(B, axis=-1)
-    u = jnp.stack(u, axis=-1)
-    return length, w, B, u, b, jacobian_closed_form(B, u)
+    jac = jacobian_closed_form_components(B, u)
+    return length, w, jnp.stack(B, axis=-1), jnp.stack(u, axis=-1), b, jnp.stack(jac, axis=-1)
 
 
 def _check_inputs(robot: Robot, R: Any, state0: WrapState, substeps: int) -> None:
@@ -221,7 +234,9 @@ def rollout(
     """
     _check_inputs(robot, R, state0, substeps)
     R = jnp.asarray(R, dtype=robot.P.dtype)
-    geom = cable_geometries(robot, R)
+    # The geometry is computed once and stored: without the barrier XLA fuses it (now cheap
+    # arithmetic, see `atan2`) into every consumer of stages 1 to 3 and recomputes it there.
+    geom = jax.lax.optimization_barrier(cable_geometries(robot, R))
     robot_ng = jax.lax.stop_gradient(robot)
     if substeps == 1:
         R_fine = jax.lax.stop_gradient(R)

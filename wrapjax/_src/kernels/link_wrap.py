@@ -24,11 +24,13 @@ import jax
 import jax.numpy as jnp
 
 from wrapjax._src.kernels.link_geometry import CableGeometry
-from wrapjax._src.numerics import TWO_PI, safe_norm_components
+from wrapjax._src.numerics import TWO_PI
 
 __all__ = [
     "Transition",
     "wrap_transition",
+    "transition_core",
+    "lift_phi",
     "cable_kinematics_components",
 ]
 
@@ -93,30 +95,61 @@ def wrap_transition(
     Returns:
         The new `Transition`.
     """
-    lam_f = lam_prev.astype(phi.dtype)
-    raw = lam_f * phi - beta
-    k = jnp.round((w_prev - raw) / TWO_PI)
-    w_cont = raw + TWO_PI * k
-    wrapped_prev = lam_prev != 0
-    stays = wrapped_prev & (w_cont >= 0)
-    jump_ambiguous = wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad)
-
     if phi_prev is None:
         phi_free = phi
     else:
-        phi_free = phi_prev + jnp.remainder(phi - phi_prev + math.pi, TWO_PI) - math.pi
+        phi_free = lift_phi(phi, phi_prev)
+    lam_f, w, n_f, ambiguous = transition_core(
+        lam_prev.astype(phi.dtype), w_prev, phi, beta, phi_free, max_step_rad
+    )
+    return Transition(lam_f.astype(jnp.int32), n_f.astype(jnp.int32), w, ambiguous)
+
+
+def lift_phi(phi: jax.Array, phi_prev: jax.Array) -> jax.Array:
+    """phi lifted to the branch nearest `phi_prev`: `phi_prev + d`, d in [-pi, pi), rad."""
+    return phi_prev + jnp.remainder(phi - phi_prev + math.pi, TWO_PI) - math.pi
+
+
+def transition_core(lam_f, w_prev, phi, beta, phi_free, max_step_rad: float):
+    """`wrap_transition` on floats, elementwise: the body of the rollout's scan.
+
+    Args:
+        lam_f: previous direction as a float in {-1, 0, +1}.
+        w_prev: previous wrap angle, rad.
+        phi, beta: the new geometry, rad.
+        phi_free: phi lifted next to the previous sample's phi (`lift_phi`; `phi` for a state
+            given at this pose), used by free cables.
+        max_step_rad: see `wrap_transition`.
+
+    Returns:
+        `(lam_f, w, n_f, ambiguous)`: the new direction and revolution count as floats of the
+        dtype of `phi` (exact small integers), the wrap angle and the ambiguity flag.
+    """
+    raw = lam_f * phi - beta
+    k = jnp.round((w_prev - raw) / TWO_PI)
+    w_cont = raw + TWO_PI * k
+    wrapped_prev = lam_f != 0
+    stays = wrapped_prev & (w_cont >= 0)
+    jump_ambiguous = wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad)
     # A cable released in this step continues from its wrapped branch: phi_c = lam (w + beta).
     phi_c = jnp.where(wrapped_prev, lam_f * (w_cont + beta), phi_free)
     enter_pos = phi_c > beta
     enter_neg = phi_c < -beta
-    lam_free = jnp.where(enter_pos, 1, jnp.where(enter_neg, -1, 0)).astype(jnp.int32)
+    one = jnp.ones_like(phi)
+    lam_free = jnp.where(enter_pos, one, jnp.where(enter_neg, -one, 0.0 * one))
     w_free = jnp.where(enter_pos, phi_c - beta, jnp.where(enter_neg, -phi_c - beta, 0.0))
     entry_ambiguous = (~stays) & (lam_free != 0) & (w_free > max_step_rad)
 
-    lam = jnp.where(stays, lam_prev, lam_free).astype(jnp.int32)
+    lam = jnp.where(stays, lam_f, lam_free)
     w = jnp.where(stays, w_cont, w_free)
-    n = jnp.floor(w / TWO_PI).astype(jnp.int32)
-    return Transition(lam, n, w, jump_ambiguous | entry_ambiguous)
+    n = jnp.floor(w / TWO_PI)
+    return lam, w, n, jump_ambiguous | entry_ambiguous
+
+
+def _safe_sqrt(x: jax.Array) -> jax.Array:
+    """sqrt(x) for x >= 0 with a finite gradient at 0 (double-where guard)."""
+    nz = x > 0
+    return jnp.where(nz, jnp.sqrt(jnp.where(nz, x, 1.0)), 0.0)
 
 
 def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, w_state: jax.Array):
@@ -146,14 +179,15 @@ def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, 
     k = jax.lax.stop_gradient(jnp.round((w_state - raw) / TWO_PI))
     w = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
 
+    # One square root for the length (the wrapped or the free one) and one division for the
+    # pitch: b = z / (w + t / a) = a z / (a w + t).
     unrolled = a * w + g.t
-    len_wrapped = safe_norm_components(unrolled, g.z)
-    len_free = safe_norm_components(g.x - a, g.y, g.z)
-    length = jnp.where(wrapped, len_wrapped, len_free)
+    fx = g.x - a
+    len2 = jnp.where(wrapped, unrolled * unrolled, fx * fx + g.y * g.y) + g.z * g.z
+    length = _safe_sqrt(len2)
 
-    denom = w + g.t / a
-    ok_denom = denom > 0
-    b = jnp.where(wrapped & ok_denom, g.z / jnp.where(ok_denom, denom, 1.0), 0.0)
+    ok_denom = unrolled > 0
+    b = jnp.where(wrapped & ok_denom, (a * g.z) / jnp.where(ok_denom, unrolled, 1.0), 0.0)
     # The leave point's angle lam * w is, modulo 2 pi, phi - lam * beta (phi = atan2(y, x),
     # beta = atan2(t, a), rho^2 = a^2 + t^2), so its cosine and sine are algebraic in the
     # geometry: no transcendental, and no large-argument range reduction for many turns.
@@ -165,7 +199,9 @@ def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, 
     sin_ang = jnp.where(wrapped, (y_s * a - lam_f * (x_s * g.t)) * inv_rho2, 0.0)
     B_i = (a * cos_ang, a * sin_ang, b * w)
     d = (g.x - B_i[0], g.y - B_i[1], g.z - B_i[2])
-    dn = safe_norm_components(*d)
-    dn_s = jnp.where(dn > 0, dn, 1.0)
-    u_i = (d[0] / dn_s, d[1] / dn_s, d[2] / dn_s)
+    # u = d / |d| with one square root and one division (u = 0 where d = 0).
+    dn2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    nz = dn2 > 0
+    inv_dn = jnp.where(nz, 1.0 / jnp.sqrt(jnp.where(nz, dn2, 1.0)), 1.0)
+    u_i = (d[0] * inv_dn, d[1] * inv_dn, d[2] * inv_dn)
     return length, w, B_i, u_i, b

@@ -3,8 +3,10 @@
 From R = I with the wrap state `state0`, the third grid angle goes from 0 to its value, then
 the second, then the first (tilt grids: spin, then tilt, then azimuth; ZYX grids: roll, then
 pitch, then yaw). Each leg runs through the grid values in order (0 outwards, both signs
-separately) with `wrapjax.rollout` and enough sub-steps for an unambiguous branch choice;
-poses whose history is lost are inadmissible.
+separately) with `wrapjax.rollout` and enough sub-steps for an unambiguous branch choice
+(each leg its own count: the largest step of that leg's grid axis over `max_substep_deg`);
+poses whose history is lost are inadmissible. Only the bulk leg (the first angle) is
+evaluated (`_evaluate_batch`); the first two legs only give it its starting states.
 """
 
 from __future__ import annotations

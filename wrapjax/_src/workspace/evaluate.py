@@ -1,10 +1,13 @@
 """Per-pose statics of a workspace map and the chunked, optionally sharded, runner.
 
-`_evaluate` turns one pose's wrap-aware cable paths into the map's per-pose outputs (closure
-margins with wrapped and straight cables, interference with the link, admissibility,
-feasibility, and, with a cable diameter, whether the cables clear each other: `_cables_clear`);
-`_run_chunks` applies a jitted function to fixed-size chunks of poses (static shapes, the last
-chunk padded), so that a sweep of any size compiles once and runs in bounded memory.
+`_evaluate` states one pose's outputs from its wrap-aware cable paths (closure margins with
+wrapped and straight cables, interference with the link, admissibility, feasibility, and,
+with a cable diameter, whether the cables clear each other: `_cables_clear`);
+`_evaluate_batch` computes the same on whole batches, the two closure tests in components
+(`_closure_columns`: one fused elementwise loop rather than a batch of tiny 3 x 3 products;
+tested equal to `_evaluate`); `_run_chunks` applies a jitted function to fixed-size chunks
+of poses (static shapes, the last chunk padded), so that a sweep of any size compiles once
+and runs in bounded memory.
 """
 
 from __future__ import annotations

@@ -27,11 +27,14 @@ assumes. Two modes:
   margin) is reported. This is an upper bound over all histories with at most n_max
   revolutions. Chunks are sized from a memory budget (1 GiB by default).
 
-Poses are evaluated in fixed-size chunks (static shapes, the last chunk padded) by one
-compiled function, so 10^7 poses run in bounded memory; with several JAX devices each chunk
-is sharded across them (`jax.sharding`). The modules: `grids.py` (grids), `evaluate.py`
-(per-pose statics, the chunk runner), `continuation.py`, `enumerate.py`, `result.py`
-(`WorkspaceResult`, save / load) and this one (`workspace`).
+Poses are evaluated in fixed-size chunks (static shapes, the last chunk padded) by
+compiled functions that are built once per sweep shape (continuation: one rollout per leg,
+each leg with its own sub-step count, and the statics of the bulk leg; lines longer than a
+chunk are cut into segments with the wrap state carried), so 10^7 poses run in bounded
+memory; with several JAX devices each chunk is sharded across them (`jax.sharding`). The
+modules: `grids.py` (grids), `evaluate.py` (per-pose statics, the chunk runner),
+`continuation.py`, `enumerate.py`, `result.py` (`WorkspaceResult`, save / load) and this
+one (`workspace`).
 """
 
 from __future__ import annotations

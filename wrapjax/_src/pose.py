@@ -774,52 +774,44 @@ def track(
     g0 = cable_geometries(robot_ng, R0[None])
     g0 = jax.tree_util.tree_map(lambda x: x[0], g0)
 
-    # The sequential part (a scan) holds only what the next sample needs: the solve from the
-    # warm start with the wrap state carried. Everything that is a function of one sample's
-    # result (certificate, trust flags, condition, residual, gradient hook) is computed after
-    # it, vectorised over the samples as in `rollout`: fewer kernels in the loop body.
-    def body(carry, L_t):
-        # s: the state at R_prev (its `ok` is not used by the solve); phi_prev: phi there;
-        # R_prev2: the estimate before R_prev.
-        s, R_prev, R_prev2, phi_prev = carry
+    def body(carry, xs):
+        # s: the state at R_prev; g_prev: the geometry there; R_prev2: the estimate before.
+        s, R_prev, R_prev2, g_prev = carry
+        L_t, rtol_t = xs
         # Warm start: constant angular velocity, (R_prev R_prev2^T) R_prev (exact for a
         # uniform turn; R_prev itself at the first sample, where R_prev2 = R_prev).
         R_pred = _orthonormalize((R_prev @ R_prev2.T) @ R_prev)
         R_star, e, it, stationary = _lm_solve(
-            robot_ng, L_t, R_pred, s, phi_prev, True, max_step_rad, iterations, xtol, mu0=0.0
+            robot_ng,
+            L_t,
+            R_pred,
+            s,
+            g_prev.phi,
+            True,
+            max_step_rad,
+            iterations,
+            xtol,
+            mu0=0.0,
         )
-        new_s = WrapState(e.lam, s.n, e.w, s.ok)
-        out = (R_star, e.length, e.jac, e.lam, e.w, e.valid, e.ambiguous, e.geom, it, stationary)
-        return (new_s, R_star, R_prev, e.geom.phi), out
+        R_d, length = _solution(robot, L_t, R_star, e.lam, e.w, e.length)
+        errors = length - L_t
+        residual = jnp.sqrt(jnp.mean(errors * errors))
+        cond = _condition(e.jac)
+        # The rollout's certificate of the step R_prev -> R_star, from the geometries the
+        # solver already has at both ends.
+        Rs = jnp.stack([R_prev, R_star])
+        gs = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), g_prev, e.geom)
+        cert = _certificate(robot_ng, Rs, gs, s)
+        new_ok = e.valid & s.ok & ~e.ambiguous & cert
+        n = jnp.where(e.lam == 0, 0, jnp.floor(e.w / (2 * math.pi)).astype(jnp.int32))
+        new_s = WrapState(e.lam, n, e.w, new_ok)
+        ambiguous = s.ok & ~new_ok
+        conv = stationary & (jax.lax.stop_gradient(residual) <= rtol_t) & jnp.all(new_ok)
+        out = (R_d, residual, conv, it, cond, e.lam, n, e.w, new_ok, ambiguous)
+        return (new_s, R_star, R_prev, e.geom), out
 
-    _, ys = jax.lax.scan(body, (s0, R0, R0, g0.phi), L)
-    R_star, length_star, jac, lam, w, valid_e, amb_e, geom, it, stationary = ys
-    # The rollout's certificate of every step R[t-1] -> R[t] (R[-1] = R0), from the
-    # geometries the solver already has at both ends.
-    Rs = jnp.concatenate([R0[None], R_star])
-    gs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), g0, geom)
-    b = step_bound(robot_ng, Rs, gs)
-    lam_prev = jnp.concatenate([s0.lam[None], lam[:-1]])
-    cert = jnp.where(
-        lam_prev != 0,
-        b.exists[1:] & (b.wrap_rad[1:] < math.pi),
-        b.exists[1:] & (b.phi_rad[1:] < math.pi),
-    )
-    # Once a step is not trustworthy the cable's state stays so (as `rollout`'s `valid`).
-    step_ok = valid_e & ~amb_e & cert
-    ok = jax.lax.cummin((s0.ok[None] & step_ok).astype(jnp.int32), axis=0).astype(bool)
-    ok_prev = jnp.concatenate([s0.ok[None], ok[:-1]])
-    ambiguous = ok_prev & ~ok
-    R_d, length = jax.vmap(_solution, in_axes=(None, 0, 0, 0, 0, 0))(
-        robot, L, R_star, lam, w, length_star
-    )
-    errors = length - L
-    residual = jnp.sqrt(jnp.mean(errors * errors, axis=-1))
-    cond = jax.vmap(_condition)(jac)
-    n = jnp.where(lam == 0, 0, jnp.floor(w / (2 * math.pi)).astype(jnp.int32))
-    conv = stationary & (jax.lax.stop_gradient(residual) <= rtol_all) & jnp.all(ok, axis=-1)
-    state_T = WrapState(lam[-1], n[-1], w[-1], ok[-1])
-    return state_T, TrackOutput(R_d, residual, conv, it, cond, lam, n, w, ok, ambiguous)
+    (state_T, *_), ys = jax.lax.scan(body, (s0, R0, R0, g0), (L, rtol_all))
+    return state_T, TrackOutput(*ys)
 
 
 # --------------------------------------------------------------------------------------------

@@ -105,10 +105,11 @@ def _closure_columns(cols, margin_tol: float, rank_tol: float):
             its own (smaller) broadcast shape.
 
     The same quantities as `wrench_closure`: the rank measure sqrt(det(W W^T)) / |W|_F^3
-    (> rank_tol), then for m = 4 the cofactor null vector and its best min/max ratio
-    (> margin_tol). The ratio is scale-free, so the minors are taken of W itself rather than
-    of W / |W|_F (equal up to rounding). Written in components on whole arrays so that XLA
-    fuses it into elementwise loops instead of a batch of tiny 3 x 3 products. Other m: the
+    (> rank_tol, tested as det(W W^T) > rank_tol^2 |W|_F^6), then for m = 4 the cofactor
+    null vector and its best min/max ratio (> margin_tol). The ratio is scale-free, so the
+    minors are taken of W itself rather than of W / |W|_F (equal up to rounding). Written
+    in components on whole arrays so that XLA fuses it into elementwise loops instead of a
+    batch of tiny 3 x 3 products. Other m: the
     vmapped `wrench_closure` (interior-point LP).
 
     Returns:
@@ -138,11 +139,11 @@ def _closure_columns(cols, margin_tol: float, rank_tol: float):
         + mxy * (myz * mxz - mxy * mzz)
         + mxz * (mxy * myz - myy * mxz)
     )
-    det = jnp.maximum(det, 0.0)
-    pos = fro2 > 0
-    f = jnp.where(pos, fro2, 1.0)
-    rm = jnp.where(pos, jnp.sqrt(det) / f**1.5, 0.0)
-    rank_ok = rm > rank_tol
+    # rank measure sqrt(det) / fro2^1.5 > rank_tol, without the roots and the division
+    # (det >= 0 and fro2 > 0; a zero matrix has measure 0).
+    rank_ok = (fro2 > 0) & (det > (rank_tol * rank_tol) * (fro2 * fro2 * fro2))
+    if rank_tol < 0:
+        rank_ok = fro2 >= 0
 
     def d3(i, j, k):  # det [c_i c_j c_k] = c_i . (c_j x c_k)
         return (

@@ -7,8 +7,9 @@ Every case computes, at each of N random poses (1-dof joints uniform in their ra
 tendon's length and its Jacobian dL/dqvel (the moment arms are its negative), on MuJoCo's
 memoryless path (independent poses: no history):
 
-* wrapjax_f32 / wrapjax_f64: jit(vmap(memoryless state, then lengths with their jacfwd
-  Jacobian in one forward-mode pass)) over the N poses, the model's arrays in float32 / float64;
+* wrapjax_f32 / wrapjax_f64: jit(vmap(`tendon_kinematics`: the memoryless state, the lengths and
+  the closed-form Jacobian in one pass)) over the N poses, the model's arrays in float32 /
+  float64;
 * mujoco_batch_1t / mujoco_batch_2t: MuJoCo's C engine, `mujoco.batch.Batch(model, nsim=N,
   nthread=k).forward(stage=mjSTAGE_POS)` (contacts and constraints disabled so
   that the position stage does no collision work), reading ten_length and the sparse ten_J;
@@ -189,24 +190,15 @@ def wrapjax_case(model_path: Path, Q: np.ndarray, dtype):
     import jax
     import jax.numpy as jnp
 
-    from wrapjax._src.kernels.surface import WrapSegmentState
-    from wrapjax._src.tendon.paths import tendon_lengths
-    from wrapjax._src.tendon.rollout import tendon_state
-    from wrapjax._src.tree.kinematics import integrate_pos
+    from wrapjax._src.tendon.paths import tendon_kinematics
     from wrapjax.cli.tendons import load_model
 
     model = load_model(model_path, float32=dtype == jnp.float32)
 
     def one(model, q):
-        # As tendon_lengths + tendon_jacobian, in one forward-mode pass (the lengths as aux).
-        st = WrapSegmentState(*tendon_state(model, q))
-
-        def lengths(v):
-            L = tendon_lengths(model, integrate_pos(model, q, v), st).length
-            return L, L
-
-        J, L = jax.jacfwd(lengths, has_aux=True)(jnp.zeros((model.nv,), q.dtype))
-        return L, J
+        # MuJoCo's memoryless state, the lengths and the closed-form ten_J in one pass.
+        k = tendon_kinematics(model, q)
+        return k.lengths.length, k.jacobian
 
     f = jax.jit(jax.vmap(one, in_axes=(None, 0)))
     q = jnp.asarray(Q, dtype)

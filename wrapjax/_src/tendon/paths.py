@@ -14,13 +14,14 @@ with the discrete wrap state held fixed.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentState
+from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentPath, WrapSegmentState
 from wrapjax._src.numerics import safe_norm_components
 from wrapjax._src.tree.kinematics import (
     Frame,
@@ -43,6 +44,7 @@ __all__ = [
     "TendonKinematics",
     "TendonLengths",
     "WrapGeometry",
+    "memoryless_state_at",
     "memoryless_wrap_state",
     "tendon_jacobian",
     "tendon_kinematics",
@@ -215,6 +217,70 @@ def _wrap_geometry(ctx: _Context) -> WrapGeometry:
     return WrapGeometry(p0, p1, side, model.wrap_radius[surf])
 
 
+def _comp_stack(rows, dt) -> jax.Array:
+    """(g, 3) array of g component 3-tuples, stacked per component (so that the kernels'
+    component split is a slice of this stack, which XLA folds away)."""
+    return jnp.stack(
+        [jnp.stack(jnp.broadcast_arrays(*[jnp.asarray(r[i], dt) for r in rows])) for i in range(3)],
+        axis=-1,
+    )
+
+
+def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path: bool = True):
+    """Per wrap segment (wrap order): its state (the given one, or MuJoCo's memoryless choice
+    when `state` is None) and its `WrapSegmentPath`, as lists of per-segment fields. The
+    kernels run once per static group (surface type, sidesite presence) on the group's stacked
+    local points; the inputs and outputs are gathered and scattered by static slices only."""
+    model = ctx.model
+    ws = model.wrap_segments
+    dt = model.body_pos.dtype
+    zero = (jnp.zeros((), dt),) * 3
+    states: list = [None] * len(ws)
+    paths: list = [None] * len(ws)
+    for kind, has_side, idx in _groups(model):
+        mod = SURFACE_KERNELS[kind]
+        mem = [int(k) for k in idx]
+        p0 = _comp_stack([ctx.site_in_surface(ws[k].site0, ws[k].surface) for k in mem], dt)
+        p1 = _comp_stack([ctx.site_in_surface(ws[k].site1, ws[k].surface) for k in mem], dt)
+        radius = jnp.stack([model.wrap_radius[ws[k].surface] for k in mem])
+        if state is None:
+            side = None
+            if has_side:
+                side = _comp_stack(
+                    [
+                        ctx.site_in_surface(ws[k].sidesite, ws[k].surface)
+                        if ws[k].sidesite >= 0
+                        else zero
+                        for k in mem
+                    ],
+                    dt,
+                )
+            st = mod.memoryless_state(
+                jax.lax.stop_gradient(p0),
+                jax.lax.stop_gradient(p1),
+                jax.lax.stop_gradient(radius),
+                None if side is None else jax.lax.stop_gradient(side),
+            )
+        else:
+            st = WrapSegmentState(*[jnp.stack([f[k] for k in mem]) for f in state])
+        wp = mod.path(p0, p1, radius, st) if want_path else None
+        for j, k in enumerate(mem):
+            states[k] = WrapSegmentState(*[f[j] for f in st])
+            if want_path:
+                paths[k] = WrapSegmentPath(*[f[j] for f in wp])
+    return states, paths
+
+
+def memoryless_state_at(model: Model, q: jax.Array) -> WrapSegmentState:
+    """MuJoCo's own discrete choice for every wrap segment at configuration q (nq,), (nwrap,)
+    fields, no gradient (as `memoryless_wrap_state(model, wrap_geometry(model, q))`)."""
+    if not model.wrap_segments:
+        return _empty_state(model.body_pos.dtype)
+    states, _ = _wrap_segments_eval(_Context(model, q), None, want_path=False)
+    st = WrapSegmentState(*[jnp.stack(list(f)) for f in zip(*states, strict=True)])
+    return jax.lax.stop_gradient(st)
+
+
 def memoryless_wrap_state(model: Model, geom: WrapGeometry) -> WrapSegmentState:
     """MuJoCo's own discrete choice for every wrap segment, (nwrap,) fields, no gradient."""
     geom = jax.lax.stop_gradient(geom)
@@ -258,10 +324,13 @@ class TendonKinematics(NamedTuple):
     Attributes:
         lengths: the `TendonLengths`.
         jacobian: (ntendon, nv) dL/dqvel (MuJoCo's ten_J convention, dense).
+        state: (nwrap,) fields, the wrap states used (the given ones, or MuJoCo's memoryless
+            choice at q when none was given; no gradient).
     """
 
     lengths: TendonLengths
     jacobian: jax.Array
+    state: WrapSegmentState
 
 
 def tendon_lengths(model: Model, q: jax.Array, state: WrapSegmentState) -> TendonLengths:
@@ -284,13 +353,18 @@ def tendon_jacobian(model: Model, q: jax.Array, state: WrapSegmentState) -> jax.
     return _evaluate(model, q, state, jacobian=True).jacobian
 
 
-def tendon_kinematics(model: Model, q: jax.Array, state: WrapSegmentState) -> TendonKinematics:
-    """`tendon_lengths` and `tendon_jacobian` at q (nq,) in one pass (shared kinematics)."""
+def tendon_kinematics(
+    model: Model, q: jax.Array, state: WrapSegmentState | None = None
+) -> TendonKinematics:
+    """`tendon_lengths` and `tendon_jacobian` at q (nq,) in one pass (shared kinematics), for
+    the wrap states `state` ((nwrap,) fields, held fixed), or for MuJoCo's memoryless choice at
+    q when `state` is None (as `tendon_state`; the choice is returned in `.state`)."""
     return _evaluate(model, q, state, jacobian=True)
 
 
-def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState, jacobian: bool):
-    state = jax.lax.stop_gradient(WrapSegmentState(*state))
+def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState | None, jacobian: bool):
+    if state is not None:
+        state = jax.lax.stop_gradient(WrapSegmentState(*state))
     q = jnp.asarray(q)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
@@ -312,17 +386,11 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState, jacobian: boo
                     ctx.piece(ten_J[sg.tendon], 1.0 / div[k], x0, f0, x1, f1, _unit(d))
     ws = model.wrap_segments
     if ws:
-        geom = _wrap_geometry(ctx)
-        wp = _dispatch(
-            model,
-            lambda mod, g, _has_side, st: mod.path(g.p0, g.p1, g.radius, WrapSegmentState(*st)),
-            geom,
-            None,
-            tuple(state),
-        )
+        st_list, wp_list = _wrap_segments_eval(ctx, state)
         div = _divisors(model, [w.pulley for w in ws])
         for k, w in enumerate(ws):
-            ten_L[w.tendon].append(wp.length[k] / div[k])
+            wpk = wp_list[k]
+            ten_L[w.tendon].append(wpk.length / div[k])
             if not jacobian:
                 continue
             f0, f1, fg = ctx.site_frame[w.site0], ctx.site_frame[w.site1], ctx.surf_frame[w.surface]
@@ -336,12 +404,12 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState, jacobian: boo
             wrapped: dict = {}
             G = ctx.surface_world(w.surface)
             if dofs[f0] != dofs[fg]:
-                T0 = frame_apply(G, vec(wp.tangent0[k]))
+                T0 = frame_apply(G, vec(wpk.tangent0))
                 ctx.piece(wrapped, 1.0, x0, f0, T0, fg, _unit(v_sub(T0, x0)))
             if dofs[fg] != dofs[f1]:
-                T1 = frame_apply(G, vec(wp.tangent1[k]))
+                T1 = frame_apply(G, vec(wpk.tangent1))
                 ctx.piece(wrapped, 1.0, T1, fg, x1, f1, _unit(v_sub(x1, T1)))
-            is_w = state.side[k] != 0
+            is_w = st_list[k].side != 0
             out = ten_J[w.tendon]
             for d in set(straight) | set(wrapped):
                 c = jnp.where(is_w, wrapped.get(d, 0.0), straight.get(d, 0.0)) / div[k]
@@ -354,14 +422,23 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState, jacobian: boo
     )
     valid = jnp.ones((nt,), bool)
     if ws:
-        ten = _idx([w.tendon for w in ws])
-        valid = jnp.ones((nt,), jnp.int32).at[ten].min(wp.valid.astype(jnp.int32)).astype(bool)
-        tl = TendonLengths(L, valid, wp.length, wp.angle, wp.valid)
+        wlen = jnp.stack([p.length for p in wp_list])
+        wang = jnp.stack([p.angle for p in wp_list])
+        wval = jnp.stack([p.valid for p in wp_list])
+        per_t: list = [[] for _ in range(nt)]
+        for k, w in enumerate(ws):
+            per_t[w.tendon].append(wp_list[k].valid)
+        valid = jnp.stack(
+            [functools.reduce(jnp.logical_and, v) if v else jnp.ones((), bool) for v in per_t]
+        )
+        tl = TendonLengths(L, valid, wlen, wang, wval)
+        mstate = WrapSegmentState(*[jnp.stack(list(f)) for f in zip(*st_list, strict=True)])
     else:
         z = jnp.zeros((0,), dt)
         tl = TendonLengths(L, valid, z, z, jnp.zeros((0,), bool))
+        mstate = _empty_state(dt)
     if not jacobian:
-        return TendonKinematics(tl, None)
+        return TendonKinematics(tl, None, mstate)
     if nt and nv:
         J = jnp.stack(
             [
@@ -373,4 +450,4 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState, jacobian: boo
         )
     else:
         J = jnp.zeros((nt, nv), dt)
-    return TendonKinematics(tl, J)
+    return TendonKinematics(tl, J, mstate)

@@ -24,9 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.kernels.surface import WrapSegmentState
+from wrapjax._src.tendon.certificate import certified_ok, tendon_step_certificate
 from wrapjax._src.tendon.paths import (
     _dispatch,
-    memoryless_wrap_state,
+    memoryless_state_at,
     tendon_jacobian,
     tendon_lengths,
     wrap_geometry,
@@ -96,7 +97,7 @@ def tendon_state(model: Model, q: jax.Array) -> TendonState:
     q = jnp.asarray(q, model.body_pos.dtype)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
-    return TendonState(*memoryless_wrap_state(model, wrap_geometry(model, q)))
+    return TendonState(*memoryless_state_at(model, q))
 
 
 def _check_rollout(model: Model, Q, state0) -> None:
@@ -172,6 +173,11 @@ def tendon_rollout(
 
     s0 = jax.lax.stop_gradient(WrapSegmentState(*state0))
     state_T, states = jax.lax.scan(body, s0, (geom, geom_prev))
+    # The step certificate (tendon/certificate.py): a step whose branch choice is not provably
+    # right marks the segment's history untrustworthy from there on (cumulative, like ok).
+    cert = certified_ok(tendon_step_certificate(model_ng, Q), s0.side, states.side)
+    states = states._replace(ok=states.ok & cert)
+    state_T = state_T._replace(ok=state_T.ok & cert[-1])
 
     def outputs(q, st):
         st = WrapSegmentState(*st)

@@ -396,10 +396,6 @@ def frame_compose(F: Frame | None, G: Frame) -> Frame:
     return G if F is None else Frame(v_add(F.p, m_vec(F.R, G.p)), m_mul(F.R, G.R))
 
 
-def _mat_np(R):
-    return jnp.stack([jnp.stack(list(row), -1) for row in R], -2)
-
-
 def body_offsets(model: Model) -> tuple[jax.Array, jax.Array]:
     """Every body's pose in its moving frame: (nbody, 3) positions, (nbody, 3, 3) rotations.
 

@@ -75,12 +75,12 @@ def bytes_per_combination(m: int, itemsize: int = 8) -> int:
     """Working bytes of one (pose, branch combination) in the compiled enumerate chunk.
 
     Calibrated against XLA's buffer assignment (`compiled.memory_analysis()`: temporaries and
-    outputs) on CPU: 36, 33, 32 bytes for m = 4 with n_max = 0, 1, 2 (the closed-form
+    outputs) on CPU: 20.1, 16.9, 16.3 bytes for m = 4 with n_max = 0, 1, 2 (the closed-form
     closure on the broadcast (pose, K, ..., K) grid of combinations) and 2988, 3609, 4281
     bytes for m = 5, 6, 7 (interior-point LP) in float64, half in float32. The estimate,
-    itemsize x (5 for m = 4, else 90 m - 50), is 8-25 % above those.
+    itemsize x (3 for m = 4, else 90 m - 50), is 8-47 % above those.
     """
-    return int(itemsize) * (5 if m == 4 else 90 * m - 50)
+    return int(itemsize) * (3 if m == 4 else 90 * m - 50)
 
 
 class EnumeratePlan(NamedTuple):

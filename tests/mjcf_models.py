@@ -1,5 +1,6 @@
 """MJCF test models shared by the tendon, MJCF and save_mjcf tests (built here, not fetched)."""
 
+import math
 import os
 
 MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models", "legacy")
@@ -101,3 +102,30 @@ WRAP_XML = """
   </tendon>
 </mujoco>
 """
+
+# The spool (tests/test_tendon_analysis.py, test_tendon_plots.py): a cable from a fixed site
+# at radius R round a fixed post (radius r, axis z) to a site at
+# radius R on an arm turning about the post's axis, dz above. Carried from -2.5 rad, the
+# cable touches the post at -2 asin(r / R), wraps on side +1 and passes a full turn at
+# pi + 2 acos(r / R); MuJoCo's memoryless path takes the shorter side instead.
+R_SITE, R_POST, DZ = 0.3, 0.05, 0.02
+SPOOL_XML = f"""
+<mujoco model="spool">
+  <compiler angle="radian"/>
+  <worldbody>
+    <geom name="post" type="cylinder" size="{R_POST} 0.2"/>
+    <site name="s0" pos="-{R_SITE} 0 0"/>
+    <body name="arm">
+      <joint name="hinge" type="hinge" axis="0 0 1"/>
+      <site name="s1" pos="{R_SITE} 0 {DZ}"/>
+      <geom type="sphere" size="0.01" pos="0.3 0 0"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="cable"><site site="s0"/><geom geom="post"/><site site="s1"/></spatial>
+  </tendon>
+</mujoco>
+"""
+LO, HI, N = -2.5, 9.0, 161
+THETA_IN = -2.0 * math.asin(R_POST / R_SITE)
+THETA_TURN = math.pi + 2.0 * math.acos(R_POST / R_SITE)

@@ -16,8 +16,8 @@ import pytest
 from _cases import rodrigues
 
 import wrapjax as wj
-from wrapjax._src.kernels.link_geometry import acos, atan2
 from wrapjax._src.kernels.link_wrap import wrap_transition
+from wrapjax._src.numerics import acos, atan2
 from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, step_bound
 from wrapjax._src.state import cable_geometries
 

@@ -5,40 +5,16 @@ changes (entry at -2 asin(r / R), a full turn at pi + 2 acos(r / R)), the curves
 analysis arrays, the labels against the units; every test leaves no figure open.
 """
 
-import math
-
 import matplotlib
 import numpy as np
 import pytest
 
 import wrapjax as wj
+from tests.mjcf_models import HI, LO, SPOOL_XML, THETA_IN, THETA_TURN, N
 from wrapjax._src.viz.tendon_plots import MUJOCO_GID, STATE_CHANGE_GID, write_tendon_plots
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-# The spool of tests/test_tendon_analysis.py (same text and sizes: one compilation per suite).
-R_SITE, R_POST, DZ = 0.3, 0.05, 0.02
-SPOOL_XML = f"""
-<mujoco model="spool">
-  <compiler angle="radian"/>
-  <worldbody>
-    <geom name="post" type="cylinder" size="{R_POST} 0.2"/>
-    <site name="s0" pos="-{R_SITE} 0 0"/>
-    <body name="arm">
-      <joint name="hinge" type="hinge" axis="0 0 1"/>
-      <site name="s1" pos="{R_SITE} 0 {DZ}"/>
-      <geom type="sphere" size="0.01" pos="0.3 0 0"/>
-    </body>
-  </worldbody>
-  <tendon>
-    <spatial name="cable"><site site="s0"/><geom geom="post"/><site site="s1"/></spatial>
-  </tendon>
-</mujoco>
-"""
-LO, HI, N = -2.5, 9.0, 161
-THETA_IN = -2.0 * math.asin(R_POST / R_SITE)
-THETA_TURN = math.pi + 2.0 * math.acos(R_POST / R_SITE)
 
 SLIDE_XML = """
 <mujoco>

@@ -21,8 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.jacobian import jacobian_closed_form_components
-from wrapjax._src.kernels.link_geometry import CableGeometry, acos, to_world_components
+from wrapjax._src.kernels.link_geometry import CableGeometry, to_world_components
 from wrapjax._src.kernels.link_wrap import cable_kinematics_components, lift_phi, transition_core
+from wrapjax._src.numerics import acos
 from wrapjax._src.robot import Robot
 from wrapjax._src.rotations import interpolate_rotations, validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries

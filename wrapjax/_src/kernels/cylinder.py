@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
-from wrapjax._src.numerics import TWO_PI, safe_norm_components
+from wrapjax._src.numerics import TWO_PI, atan2, safe_norm_components
 
 __all__ = [
     "memoryless_state",
@@ -59,44 +59,13 @@ def _safe_sqrt(x: jax.Array) -> jax.Array:
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
-@jax.custom_jvp
-def _atan2_f32(y: jax.Array, x: jax.Array) -> jax.Array:
-    """atan2(y, x) in (-pi, pi] for float32 from arithmetic only (XLA's CPU atan2 is a scalar
-    library call, ~20x slower than these few vectorised operations): the octant reduction
-    ``a = min(|x|, |y|) / max(|x|, |y|)`` in [0, 1], then ``a`` reduced to [0, tan(pi / 8)]
-    about pi / 4 and Cephes' atanf polynomial (relative error ~1e-7 there), then the octant
-    undone. Absolute error below 4e-7 rad (a few ulp of pi in float32); (0, 0) gives 0.
-    Its derivative is the exact one, ``(x dy - y dx) / (x^2 + y^2)``."""
-    ax, ay = jnp.abs(x), jnp.abs(y)
-    hi = jnp.maximum(ax, ay)
-    lo = jnp.minimum(ax, ay)
-    a = lo / jnp.where(hi > 0, hi, 1.0)
-    big = a > 0.41421356237309503  # tan(pi / 8)
-    t = jnp.where(big, (a - 1.0) / (a + 1.0), a)
-    z = t * t
-    poly = (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z
-            - 3.33329491539e-1) * z * t + t  # fmt: skip
-    ang = jnp.where(big, 0.7853981633974483 + poly, poly)
-    ang = jnp.where(ay > ax, 1.5707963267948966 - ang, ang)
-    ang = jnp.where(x < 0, 3.141592653589793 - ang, ang)
-    return jnp.where(y < 0, -ang, ang)
-
-
-@_atan2_f32.defjvp
-def _atan2_f32_jvp(primals, tangents):
-    y, x = primals
-    dy, dx = tangents
-    sq = x * x + y * y
-    sq = jnp.where(sq > 0, sq, 1.0)
-    return _atan2_f32(y, x), (x * dy - y * dx) / sq
-
-
 def _safe_atan2(y: jax.Array, x: jax.Array) -> jax.Array:
-    """atan2(y, x) with finite gradients at (0, 0) (value 0 there); float32 by `_atan2_f32`."""
+    """atan2(y, x) with finite gradients at (0, 0) (value 0 there); float32 by the vectorised
+    `numerics.atan2` (XLA's CPU atan2 is a scalar library call), float64 by `jnp.arctan2`."""
     zero = (x == 0) & (y == 0)
     x_s = jnp.where(zero, 1.0, x)
     if jnp.result_type(y, x) == jnp.float32:
-        return jnp.where(zero, 0.0, _atan2_f32(y, x_s))
+        return jnp.where(zero, 0.0, atan2(y, x_s))
     return jnp.where(zero, 0.0, jnp.arctan2(y, x_s))
 
 

@@ -7,108 +7,19 @@ written in components so that XLA fuses a whole batch into a few loops.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from wrapjax._src.numerics import atan2
 
 __all__ = [
     "CableGeometry",
     "cable_points",
     "cable_geometry",
     "to_world_components",
-    "atan2",
-    "acos",
 ]
-
-# atan on [-0.66, 0.66] as x + x^3 P(x^2) / Q(x^2) (Cephes `atan`, relative error ~1e-16), and
-# the float32 polynomial on [-tan(pi/8), tan(pi/8)] (Cephes `atanf`, relative error ~2e-7).
-_ATAN_P64 = (
-    -8.750608600031904122785e-1,
-    -1.615753718733365076637e1,
-    -7.500855792314704667340e1,
-    -1.228866684490136173410e2,
-    -6.485021904942025371773e1,
-)
-_ATAN_Q64 = (
-    2.485846490142306297962e1,
-    1.650270098316988542046e2,
-    4.328810604912902668951e2,
-    4.853903996359136964868e2,
-    1.945506571482613964425e2,
-)
-_ATAN_P32 = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)
-# pi/2 and pi/4 are not doubles: the remainders of their nearest doubles.
-_PIO2_LO = 6.123233995736765886130e-17
-_PIO4_LO = 0.5 * _PIO2_LO
-
-
-@jax.custom_jvp
-def atan2(y: jax.Array, x: jax.Array) -> jax.Array:
-    """`jnp.arctan2(y, x)` in (-pi, pi] (rad) written in arithmetic, elementwise, any shape.
-
-    XLA on CPU calls the scalar C library for atan2 (some 25 ns an element, the rollout's hot
-    spot); this version is a rational (float64) or polynomial (float32) approximation after
-    octant reduction, so it vectorises (~1 ns an element). Accuracy: a few units in the last
-    place of the result (max |error| ~4e-16 rad in float64, ~2e-7 rad in float32), the same
-    signs and branch cut as `arctan2` (atan2(+-0, x < 0) = +-pi); atan2(+-0, +-0) = +-0.
-
-    Derivatives are the closed form d atan2 = (x dy - y dx) / (x^2 + y^2) (a custom JVP: the
-    approximation's own derivative would be wrong where x or y is exactly 0, through |.|).
-
-    Args:
-        y, x: arrays of one floating dtype (broadcastable).
-
-    Returns:
-        The angle of (x, y), rad.
-    """
-    y, x = jnp.asarray(y), jnp.asarray(x)
-    dtype = jnp.result_type(y, x)
-    ax, ay = jnp.abs(x), jnp.abs(y)
-    swap = ay > ax
-    num = jnp.minimum(ax, ay)
-    den = jnp.maximum(ax, ay)
-    f64 = dtype == jnp.float64
-    # Reduce num / den in [0, 1] with atan(t) = pi/4 + atan((t - 1) / (t + 1)) above the cut.
-    big = num > (0.66 if f64 else 0.41421356237309503) * den
-    u = jnp.where(big, num - den, num) / jnp.where(big, num + den, jnp.where(den > 0, den, 1.0))
-    z = u * u
-    if f64:
-        p = _ATAN_P64[0]
-        for c in _ATAN_P64[1:]:
-            p = p * z + c
-        q = z + _ATAN_Q64[0]
-        for c in _ATAN_Q64[1:]:
-            q = q * z + c
-        r = u + u * (z * p / q)
-        r = jnp.where(big, (0.25 * math.pi + _PIO4_LO) + r, r)
-        r = jnp.where(swap, (0.5 * math.pi - r) + _PIO2_LO, r)
-        r = jnp.where(x < 0, (math.pi - r) + 2.0 * _PIO2_LO, r)
-    else:
-        p = _ATAN_P32[0]
-        for c in _ATAN_P32[1:]:
-            p = p * z + c
-        r = u + u * (z * p)
-        r = jnp.where(big, np.float32(0.25 * math.pi) + r, r)
-        r = jnp.where(swap, np.float32(0.5 * math.pi) - r, r)
-        r = jnp.where(x < 0, np.float32(math.pi) - r, r)
-    return jnp.where(jnp.signbit(y), -r, r).astype(dtype)
-
-
-@atan2.defjvp
-def _atan2_jvp(primals, tangents):
-    y, x = primals
-    dy, dx = tangents
-    r2 = x * x + y * y
-    return atan2(y, x), (x * dy - y * dx) / r2
-
-
-def acos(c: jax.Array) -> jax.Array:
-    """`jnp.arccos(c)` for c in [-1, 1] (rad, in [0, pi]) as 2 atan2(sqrt(1 - c), sqrt(1 + c)),
-    vectorised like `atan2` (accurate near c = +-1, where 1 -+ c is exact)."""
-    return 2.0 * atan2(jnp.sqrt(1.0 - c), jnp.sqrt(1.0 + c))
 
 
 class CableGeometry(NamedTuple):

@@ -89,14 +89,19 @@ XML = """
 
 
 def test_tendon_rollout_coarse_step_equals_dense():
-    """Through the general model: one hinge step 2.3 -> 3.5 rad equals 120 small steps."""
+    """Through the general model: one hinge step 2.3 -> 3.0 rad (the wrap begins at
+    2 acos(1/3) = 2.46 rad) equals 120 small steps, and the step certificate accepts it. A
+    1.2 rad step (2.3 -> 3.5) still lands in the dense state, but it is beyond what the
+    conservative certificate proves for a coaxial hinge (about 0.95 rad), so it is flagged."""
     model = wj.load_mjcf(XML)
     s0 = wj.tendon_state(model, jnp.asarray([2.3]))
     assert int(s0.side[0]) == 0  # straight at 2.3 rad (MuJoCo's choice too)
     roll = jax.jit(wj.tendon_rollout)
-    _, coarse = roll(model, jnp.asarray([[2.3], [3.5]]), s0)
-    _, dense = roll(model, jnp.linspace(2.3, 3.5, 121)[:, None], s0)
-    assert bool(coarse.valid[-1, 0]) and bool(dense.valid[-1, 0])
-    assert int(coarse.side[-1, 0]) == int(dense.side[-1, 0]) != 0
-    np.testing.assert_allclose(coarse.length[-1], dense.length[-1], rtol=1e-13)
-    np.testing.assert_allclose(coarse.angle[-1], dense.angle[-1], rtol=1e-13)
+    for end, certified in ((3.0, True), (3.5, False)):
+        _, coarse = roll(model, jnp.asarray([[2.3], [end]]), s0)
+        _, dense = roll(model, jnp.linspace(2.3, end, 121)[:, None], s0)
+        assert bool(dense.valid[-1, 0])
+        assert bool(coarse.valid[-1, 0]) is certified
+        assert int(coarse.side[-1, 0]) == int(dense.side[-1, 0]) != 0
+        np.testing.assert_allclose(coarse.length[-1], dense.length[-1], rtol=1e-13)
+        np.testing.assert_allclose(coarse.angle[-1], dense.angle[-1], rtol=1e-13)

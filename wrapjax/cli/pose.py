@@ -81,6 +81,34 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _length_rows(path, body, cols, label) -> np.ndarray:
+    """The lengths (len(body), len(cols)) of a lengths CSV's data lines `body` ((line number,
+    text) pairs), column `cols[j]` for quantity j, each finite and > 0; errors name the file,
+    line, column and `label(j)` (the cable or tendon)."""
+    if not body:
+        raise ValueError(f"{path}: no samples after the header")
+    out = np.empty((len(body), len(cols)))
+    for r, (lineno, ln) in enumerate(body):
+        cells = [c.strip() for c in ln.split(",")]
+        for j, c in enumerate(cols):
+            if c >= len(cells):
+                raise ValueError(f"{path}: line {lineno}: missing column {c + 1}")
+            try:
+                v = float(cells[c])
+            except ValueError:
+                raise ValueError(
+                    f"{path}: line {lineno}, column {c + 1} ({label(j)}): not a number: "
+                    f"{cells[c]!r}"
+                ) from None
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(
+                    f"{path}: line {lineno}, column {c + 1} ({label(j)}): a length must be "
+                    f"finite and > 0, got {cells[c]}"
+                )
+            out[r, j] = v
+    return out
+
+
 def read_lengths(path: str | Path, m: int) -> np.ndarray:
     """(T, m) lengths from a CSV file; errors name the file, line and column."""
     path = Path(path)
@@ -119,28 +147,7 @@ def read_lengths(path: str | Path, m: int) -> np.ndarray:
             )
         cols = list(range(m))
         body = lines
-    if not body:
-        raise ValueError(f"{path}: no samples after the header")
-    out = np.empty((len(body), m))
-    for r, (lineno, ln) in enumerate(body):
-        cells = [c.strip() for c in ln.split(",")]
-        for j, c in enumerate(cols):
-            if c >= len(cells):
-                raise ValueError(f"{path}: line {lineno}: missing column {c + 1}")
-            try:
-                v = float(cells[c])
-            except ValueError:
-                raise ValueError(
-                    f"{path}: line {lineno}, column {c + 1} (cable {j + 1}): not a number: "
-                    f"{cells[c]!r}"
-                ) from None
-            if not np.isfinite(v) or v <= 0:
-                raise ValueError(
-                    f"{path}: line {lineno}, column {c + 1} (cable {j + 1}): a length must be "
-                    f"finite and > 0, got {cells[c]}"
-                )
-            out[r, j] = v
-    return out
+    return _length_rows(path, body, cols, lambda j: f"cable {j + 1}")
 
 
 def euler_zyx_deg_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -355,28 +362,7 @@ def read_tendon_lengths(path: str | Path, model) -> np.ndarray:
             )
         cols = list(range(nt))
         body = lines
-    if not body:
-        raise ValueError(f"{path}: no samples after the header")
-    out = np.empty((len(body), nt))
-    for r, (lineno, ln) in enumerate(body):
-        cells = [c.strip() for c in ln.split(",")]
-        for t, c in enumerate(cols):
-            if c >= len(cells):
-                raise ValueError(f"{path}: line {lineno}: missing column {c + 1}")
-            try:
-                v = float(cells[c])
-            except ValueError:
-                raise ValueError(
-                    f"{path}: line {lineno}, column {c + 1} ({model.tendon_label(t)}): not a "
-                    f"number: {cells[c]!r}"
-                ) from None
-            if not np.isfinite(v) or v <= 0:
-                raise ValueError(
-                    f"{path}: line {lineno}, column {c + 1} ({model.tendon_label(t)}): a length "
-                    f"must be finite and > 0, got {cells[c]}"
-                )
-            out[r, t] = v
-    return out
+    return _length_rows(path, body, cols, model.tendon_label)
 
 
 def joint_columns(model, Q: np.ndarray) -> tuple[list[str], list[np.ndarray]]:

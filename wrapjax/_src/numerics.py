@@ -55,6 +55,13 @@ SPHERE_PLANE_TURN_MAX_RAD = 0.25 * math.pi
 INTERFERENCE_PARALLEL_SIN2 = 1e-28
 INTERFERENCE_GOLDEN_ITERS = 60
 
+# MuJoCo's inside wrapping (wrapjax/_src/kernels/inside.py): the Newton iteration of its
+# wrap_inside (MuJoCo 4.0.1: on the incidence angle, from pi/2, at most 20 steps, |F| <= 1e-6);
+# in float32 the tolerance is the rounding level of F (a few ulp of pi).
+INSIDE_NEWTON_MAXITER = 20
+INSIDE_NEWTON_TOL = 1e-6
+INSIDE_NEWTON_TOL32 = 4e-6
+
 
 # Vectorised inverse trigonometry (XLA on CPU calls the scalar C library for atan2/acos).
 # atan on [-0.66, 0.66] as x + x^3 P(x^2) / Q(x^2) (Cephes `atan`, relative error ~1e-16), and

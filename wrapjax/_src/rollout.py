@@ -21,9 +21,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.jacobian import jacobian_closed_form_components
-from wrapjax._src.kernels.link_geometry import CableGeometry, to_world_components
-from wrapjax._src.kernels.link_wrap import cable_kinematics_components, lift_phi, transition_core
-from wrapjax._src.numerics import acos
+from wrapjax._src.kernels.link_geometry import (
+    CableGeometry,
+    rotate_stacked,
+    to_link_components,
+)
+from wrapjax._src.kernels.link_wrap import (
+    cable_kinematics_components,
+    lift_phi,
+    transition_branch,
+    transition_core,
+)
+from wrapjax._src.numerics import TWO_PI, acos
 from wrapjax._src.robot import Robot
 from wrapjax._src.rotations import interpolate_rotations, validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries
@@ -144,42 +153,123 @@ def _transition_scan(state0: WrapState, phi, beta, outside, cert: Certificate, m
 
     The arithmetic is that of `wrap_transition` (`transition_core`); the lift of phi next to
     the previous sample's (free cables) and the flags are computed beforehand, in parallel.
+    The recurrence itself is evaluated in parallel from candidate branches and checked
+    (`_transition_parallel`); a sequential loop takes over from the first sample where the
+    check fails, so the states are those of the plain per-sample recurrence, bit for bit.
     """
     # phi at the previous sample (sample 0: the state is given at this pose, a zero step).
     phi_free = jnp.concatenate([phi[:1], lift_phi(phi[1:], phi[:-1])])
-    good_wrapped = outside & cert.wrapped
-    good_free = outside & cert.free
+    lam, w, n, amb = _transition_parallel(state0, phi, beta, phi_free, outside, max_step_rad)
+    # ok_t = ok_{t-1} & good_t & ~amb_t: a cumulative AND along the samples.
+    lam_prev = jnp.concatenate([state0.lam[None], lam[:-1]])
+    good = outside & jnp.where(lam_prev != 0, cert.wrapped, cert.free)
+    ok = state0.ok[None] & _before_first(~(good & ~amb))
+    states = WrapState(lam, n, w.astype(state0.w.dtype), ok)
+    return jax.tree_util.tree_map(lambda x: x[-1], states), states
 
-    def body(s: WrapState, xs):
-        phi_t, beta_t, phi_free_t, out_t, good_wrapped_t, good_free_t = xs
-        lam_f, w_t, n_f, amb = transition_core(
-            s.lam.astype(phi_t.dtype), s.w, phi_t, beta_t, phi_free_t, max_step_rad
-        )
-        good = jnp.where(s.lam != 0, good_wrapped_t, good_free_t)
-        # Where the base point is inside the cylinder the state is held and marked lost.
-        lam = jnp.where(out_t, lam_f.astype(jnp.int32), s.lam)
-        w = jnp.where(out_t, w_t, s.w)
-        n = jnp.where(out_t, n_f.astype(jnp.int32), s.n)
-        ok = s.ok & good & ~amb
-        new = WrapState(lam, n, w.astype(s.w.dtype), ok)
-        return new, new
 
-    xs = (phi, beta, phi_free, outside, good_wrapped, good_free)
-    # (Unrolling the loop makes it slower on CPU: measured 2x to 400x with unroll=4 to 16.)
-    return jax.lax.scan(body, state0, xs)
+def _first_true(flags: jax.Array) -> jax.Array:
+    """Index along axis 0 of the first True of `flags` (..., the shape of flags[0]); the
+    length of axis 0 where there is none. One reduction (no cumulative scan)."""
+    T = flags.shape[0]
+    iota = jax.lax.broadcasted_iota(jnp.int32, flags.shape, 0)
+    return jnp.min(jnp.where(flags, iota, T), axis=0)
+
+
+def _before_first(flags: jax.Array) -> jax.Array:
+    """`t < (first t with flags[t])` along axis 0: a cumulative AND of `~flags`."""
+    iota = jax.lax.broadcasted_iota(jnp.int32, flags.shape, 0)
+    return iota < _first_true(flags)[None]
+
+
+def _step_states(lam_prev, w_prev, phi, beta, phi_free, outside, max_step_rad):
+    """One step of the recurrence (elementwise): (lam int32, w, n int32, ambiguous); where
+    the base point is inside the cylinder the state is held."""
+    lam_f, w_t, n_f, amb = transition_core(
+        lam_prev.astype(phi.dtype), w_prev, phi, beta, phi_free, max_step_rad
+    )
+    lam = jnp.where(outside, lam_f.astype(jnp.int32), lam_prev)
+    w = jnp.where(outside, w_t, w_prev)
+    return lam, w, jnp.floor(w / TWO_PI).astype(jnp.int32), amb
+
+
+def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_step_rad):
+    """The states (lam, w, n, ambiguous), each (T, m), of the recurrence `_step_states`.
+
+    Every sample's phi_c (the base point's angle counted continuously, `wrap_transition`) is
+    phi + 2 pi K with an integer K that changes by the jumps of the lifted phi: a cumulative
+    sum, in parallel. From K the candidate direction at each sample (phi_c against +-beta) and
+    the candidate branch of the next step follow, and the step is evaluated for all samples at
+    once (`transition_branch`). The candidates are checked against the recurrence: each
+    sample's branch must be the one `transition_core` picks from the candidate state before
+    it, its direction the one the step gives, and the base point outside the cylinder. Where
+    every sample passes, the candidates are the recurrence's states exactly (by induction over
+    the samples); from the first sample that fails on, a sequential loop evaluates
+    `_step_states` (under `vmap` the loop runs as long as the longest such tail, zero steps
+    when none fails, which is the rule on well-sampled trajectories).
+    """
+    dtype = phi.dtype
+    T = phi.shape[0]
+    lam0_f = state0.lam.astype(dtype)
+    w0 = state0.w.astype(dtype)
+    # K at sample 0 from the given state (phi_c = lam0 (w0 + beta) when wrapped, else phi).
+    K0 = jnp.where(state0.lam != 0, jnp.round((lam0_f * (w0 + beta[0]) - phi[0]) / TWO_PI), 0.0)
+    K = K0 + jnp.cumsum(jnp.round((phi_free - phi) / TWO_PI), axis=0)
+    phi_c = phi + TWO_PI * K
+    one = jnp.ones_like(phi)
+    mode = jnp.where(phi_c > beta, one, jnp.where(phi_c < -beta, -one, 0.0 * one))
+    lam_prev = jnp.concatenate([lam0_f[None], mode[:-1]])
+    # lam = +1: phi_c = phi + 2 pi k; lam = -1: phi_c = -(w + beta) = phi - 2 pi k.
+    raw = lam_prev * phi - beta
+    lam_f, w, n_f, w_cont, entry_amb = transition_branch(
+        lam_prev, raw, lam_prev * K, beta, phi_free, max_step_rad
+    )
+    w_prev = jnp.concatenate([w0[None], w[:-1]])
+    wrapped_prev = lam_prev != 0
+    amb = entry_amb | (wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad))
+    k_true = jnp.round((w_prev - raw) / TWO_PI)
+    passed = outside & (lam_f == mode) & (~wrapped_prev | (k_true == lam_prev * K))
+    # The first failing sample (T when none): its state is the step from the (right)
+    # candidate before it, the samples after it are recomputed in sequence.
+    t0 = jnp.min(_first_true(~passed))
+    lam = lam_f.astype(jnp.int32)
+    n = n_f.astype(jnp.int32)
+
+    def cond(c):
+        return c[0] < T
+
+    def body(c):
+        t, lam_a, w_a, n_a, amb_a = c
+        tp = jnp.maximum(t - 1, 0)
+        first = t == 0
+        lp = jnp.where(first, state0.lam, jax.lax.dynamic_index_in_dim(lam_a, tp, 0, False))
+        wp = jnp.where(first, w0, jax.lax.dynamic_index_in_dim(w_a, tp, 0, False))
+        xs = [jax.lax.dynamic_index_in_dim(v, t, 0, False) for v in (phi, beta, phi_free, outside)]
+        new = _step_states(lp, wp, *xs, max_step_rad)
+        arrs = [
+            jax.lax.dynamic_update_index_in_dim(a, v, t, 0)
+            for a, v in zip((lam_a, w_a, n_a, amb_a), new, strict=True)
+        ]
+        return (t + 1, *arrs)
+
+    _, lam, w, n, amb = jax.lax.while_loop(cond, body, (t0 + 1, lam, w, n, amb))
+    return lam, w, n, amb
 
 
 def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
     """Differentiable kinematics at every sample (..., m) given the discrete states.
 
     Written in components over whole (..., m) arrays (one elementwise loop for XLA); the
-    3-vectors are stacked on a last axis only for the outputs.
+    3-vectors (leave point, direction, Jacobian row) are formed in the link frame and rotated
+    to the world frame straight into their stacked (..., m, 3) outputs (`rotate_stacked`). The
+    Jacobian row is -(B x u) = R (-(B_link x u_link)) (a rotation preserves cross products).
     """
     length, w, B_i, u_i, b = cable_kinematics_components(geom, robot.a, lam, w_state)
-    B = to_world_components(B_i, robot.rA, robot.h, R, point=True)
-    u = to_world_components(u_i, robot.rA, robot.h, R, point=False)
-    jac = jacobian_closed_form_components(B, u)
-    return length, w, jnp.stack(B, axis=-1), jnp.stack(u, axis=-1), b, jnp.stack(jac, axis=-1)
+    B_l = to_link_components(B_i, robot.rA, robot.h, point=True)
+    u_l = to_link_components(u_i, robot.rA, robot.h, point=False)
+    jac_l = jacobian_closed_form_components(B_l, u_l)
+    B, u, jac = (rotate_stacked(v, R) for v in (B_l, u_l, jac_l))
+    return length, w, B, u, b, jac
 
 
 def _check_inputs(robot: Robot, R: Any, state0: WrapState, substeps: int) -> None:
@@ -261,7 +351,7 @@ def rollout(
     if robot.L is not None:
         z_link = jnp.einsum("tmk,tk->tm", B, R[:, :, 2])
         on_link = (z_link >= 0) & (z_link <= robot.L)
-        on_link = jax.lax.cummin(on_link.astype(jnp.int32), axis=0).astype(bool)
+        on_link = _before_first(~on_link)
         valid = valid & on_link
         state_T = state_T._replace(ok=state_T.ok & on_link[-1])
     out = RolloutOutput(length, w, states.lam, states.n, B, u, b, jac, valid)

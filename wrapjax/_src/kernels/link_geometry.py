@@ -19,6 +19,8 @@ __all__ = [
     "cable_points",
     "cable_geometry",
     "to_world_components",
+    "to_link_components",
+    "rotate_stacked",
 ]
 
 
@@ -95,6 +97,17 @@ def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
     return CableGeometry(x, y, z, rho, t, phi, beta, outside)
 
 
+def to_link_components(v_i, rA: jax.Array, h: jax.Array, point: bool):
+    """Maps points (`point=True`) or directions from {O_i} to the link frame, in components.
+
+    `v_i` is a triple of (..., m) arrays, rA and h (m,). Returns the triple (each (..., m)).
+    """
+    shape = jnp.shape(v_i[0])
+    c, s = _broadcast_cos_sin(rA, shape)
+    lift = jnp.broadcast_to(h, shape) if point else 0.0
+    return (c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + lift)
+
+
 def to_world_components(v_i, rA: jax.Array, h: jax.Array, R: jax.Array, point: bool):
     """Maps points (`point=True`) or directions from {O_i} to the world frame, in components.
 
@@ -102,12 +115,23 @@ def to_world_components(v_i, rA: jax.Array, h: jax.Array, R: jax.Array, point: b
 
     Returns the triple of world-frame components, each (..., m).
     """
-    shape = jnp.shape(v_i[0])
-    c, s = _broadcast_cos_sin(rA, shape)
-    lift = jnp.broadcast_to(h, shape) if point else 0.0
-    v_link = (c * v_i[0] - s * v_i[1], s * v_i[0] + c * v_i[1], v_i[2] + lift)
+    v_link = to_link_components(v_i, rA, h, point)
     R = R[..., None, :, :]
     return tuple(
         R[..., j, 0] * v_link[0] + R[..., j, 1] * v_link[1] + R[..., j, 2] * v_link[2]
         for j in range(3)
     )
+
+
+def rotate_stacked(v_link, R: jax.Array) -> jax.Array:
+    """R v for a triple `v_link` of link-frame components (..., m): the world-frame vectors
+    (..., m, 3), stacked.
+
+    The same arithmetic as `to_world_components` per component, written as one elementwise
+    expression over the (..., m, 3) result (each component broadcast along the last axis, R's
+    rows along the cables), so that XLA writes the stacked array in one loop with no
+    concatenation.
+    """
+    Rc = [R[..., None, :, j] for j in range(3)]  # (..., 1, 3): column j of R
+    v = [c[..., None] for c in v_link]  # (..., m, 1)
+    return Rc[0] * v[0] + Rc[1] * v[1] + Rc[2] * v[2]

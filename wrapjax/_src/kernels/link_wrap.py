@@ -30,6 +30,7 @@ __all__ = [
     "Transition",
     "wrap_transition",
     "transition_core",
+    "transition_branch",
     "lift_phi",
     "cable_kinematics_components",
 ]
@@ -127,15 +128,40 @@ def transition_core(lam_f, w_prev, phi, beta, phi_free, max_step_rad: float):
     """
     raw = lam_f * phi - beta
     k = jnp.round((w_prev - raw) / TWO_PI)
+    lam, w, n, w_cont, entry_ambiguous = transition_branch(
+        lam_f, raw, k, beta, phi_free, max_step_rad
+    )
+    jump_ambiguous = (lam_f != 0) & (jnp.abs(w_cont - w_prev) > max_step_rad)
+    return lam, w, n, jump_ambiguous | entry_ambiguous
+
+
+def transition_branch(lam_f, raw, k, beta, phi_free, max_step_rad: float):
+    """`transition_core` for a given branch `k` of the wrapped angle, elementwise.
+
+    The part of the update that depends on the previous wrap angle only through the integer
+    `k` (the branch of `raw + 2 pi k` nearest it), so that a rollout can evaluate it in
+    parallel from candidate branches and check them (`rollout._transition_parallel`).
+
+    Args:
+        lam_f: previous direction as a float in {-1, 0, +1}.
+        raw: `lam_f * phi - beta`, rad.
+        k: the branch, a float holding an integer.
+        beta, phi_free: see `transition_core`.
+        max_step_rad: see `wrap_transition`.
+
+    Returns:
+        `(lam_f, w, n_f, w_cont, entry_ambiguous)`: the new direction, wrap angle and
+        revolution count (floats), the continued wrapped angle `raw + 2 pi k` and the flag of
+        an entry deeper than `max_step_rad`.
+    """
     w_cont = raw + TWO_PI * k
     wrapped_prev = lam_f != 0
     stays = wrapped_prev & (w_cont >= 0)
-    jump_ambiguous = wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad)
     # A cable released in this step continues from its wrapped branch: phi_c = lam (w + beta).
     phi_c = jnp.where(wrapped_prev, lam_f * (w_cont + beta), phi_free)
     enter_pos = phi_c > beta
     enter_neg = phi_c < -beta
-    one = jnp.ones_like(phi)
+    one = jnp.ones_like(phi_free)
     lam_free = jnp.where(enter_pos, one, jnp.where(enter_neg, -one, 0.0 * one))
     w_free = jnp.where(enter_pos, phi_c - beta, jnp.where(enter_neg, -phi_c - beta, 0.0))
     entry_ambiguous = (~stays) & (lam_free != 0) & (w_free > max_step_rad)
@@ -143,7 +169,7 @@ def transition_core(lam_f, w_prev, phi, beta, phi_free, max_step_rad: float):
     lam = jnp.where(stays, lam_f, lam_free)
     w = jnp.where(stays, w_cont, w_free)
     n = jnp.floor(w / TWO_PI)
-    return lam, w, n, jump_ambiguous | entry_ambiguous
+    return lam, w, n, w_cont, entry_ambiguous
 
 
 def _safe_sqrt(x: jax.Array) -> jax.Array:

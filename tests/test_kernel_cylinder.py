@@ -300,3 +300,110 @@ def test_sidesite_inside_is_refused():
         lambda s: cyl.memoryless_state(jnp.array([2.0, 0, 0]), jnp.array([-2.0, 0, 0]), R, s)
     )(jnp.zeros(3))
     assert not bool(st.ok)
+
+
+# --- The lean forms of the hot path (one atan2, sign logic, no division), against NumPy. -------
+
+
+def _edge_circle_cases(rng, r):
+    """(x0, y0, x1, y1) rows: random, Delta = +-pi (signed zero), points on the circle
+    (gamma = 0), far points (gamma -> pi/2), coincident directions (Delta = 0)."""
+    n = 400
+    a0, a1 = rng.uniform(-np.pi, np.pi, (2, n))
+    q0, q1 = rng.uniform(1.0, 5.0, (2, n)) * r
+    rows = [np.stack([q0 * np.cos(a0), q0 * np.sin(a0), q1 * np.cos(a1), q1 * np.sin(a1)], -1)]
+    rows.append([[2 * r, 0.0, -3 * r, 0.0], [2 * r, -0.0, -3 * r, -0.0], [-2 * r, 0.0, 3 * r, 0.0]])
+    rows.append([[r, 0.0, 0.0, r], [0.0, -r, r, 0.0], [r, 0.0, -r, 0.0], [r, 0.0, 2 * r, 0.0]])
+    rows.append([[1e6 * r, 0.0, 0.0, 1e6 * r], [3 * r, 4 * r, 6 * r, 8 * r], [r, 0.0, r, 0.0]])
+    return np.concatenate([np.asarray(x, float).reshape(-1, 4) for x in rows])
+
+
+def test_one_atan2_angle_equals_the_sum_of_three():
+    """`_wrap_arg` = s Delta - gamma0 - gamma1 modulo 2 pi (NumPy: three arctan2), at random
+    and at the branch edges; its derivative is the sum's (closed forms in NumPy)."""
+    rng = np.random.default_rng(91)
+    P = _edge_circle_cases(rng, R)
+    x0, y0, x1, y1 = P.T
+    t0 = np.sqrt(np.maximum(x0**2 + y0**2 - R * R, 0.0))
+    t1 = np.sqrt(np.maximum(x1**2 + y1**2 - R * R, 0.0))
+    c, d = x0 * x1 + y0 * y1, x0 * y1 - y0 * x1
+    for s in (1.0, -1.0):
+        want = s * np.arctan2(d, c) - np.arctan2(t0, R) - np.arctan2(t1, R)
+        got = np.asarray(cyl._wrap_arg(c, d, s, R, t0, t1))
+        assert np.all((got > -np.pi) & (got <= np.pi + 1e-15))
+        err = np.abs(np.remainder(got - want + np.pi, 2 * np.pi) - np.pi)
+        assert err.max() < 1e-14
+        # derivatives w.r.t. (c, d, t0, t1) vs the closed forms of the three-atan2 sum
+        J = jax.vmap(jax.jacfwd(lambda v, s=s: cyl._wrap_arg(v[0], v[1], s, R, v[2], v[3])))(
+            jnp.asarray(np.stack([c, d, t0, t1], -1))
+        )
+        rr = c * c + d * d
+        want_J = np.stack([-s * d / rr, s * c / rr, -R / (t0**2 + R * R), -R / (t1**2 + R * R)], -1)
+        np.testing.assert_allclose(np.asarray(J), want_J, rtol=1e-12, atol=1e-15 / R)
+
+
+def _numpy_choice(x0, y0, x1, y1, r, side_xy):
+    """MuJoCo's memoryless rule as `circle_choice` states it, with arctan2 and the clipped
+    nearest point (NumPy, from the rule, not from the kernel)."""
+    dx, dy = x1 - x0, y1 - y0
+    dd = dx * dx + dy * dy
+    a = np.clip(-(dx * x0 + dy * y0) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    cuts = (x0 + a * dx) ** 2 + (y0 + a * dy) ** 2 <= r * r
+    outside = (x0**2 + y0**2 >= r * r) & (x1**2 + y1**2 >= r * r)
+    fine = outside & (dd >= cyl.MJ_MINVAL)
+    delta = np.arctan2(x0 * y1 - y0 * x1, x0 * x1 + y0 * y1)
+    if side_xy is None:
+        return np.where(delta >= 0, 1, -1), fine & cuts
+    sx, sy = side_xy
+    turn = np.arctan2(x0 * sy - y0 * sx, x0 * sx + y0 * sy) + np.arctan2(
+        sx * y1 - sy * x1, sx * x1 + sy * y1
+    )
+    return np.where(turn >= 0, 1, -1), fine & (cuts | (turn * delta < 0))
+
+
+def test_sign_logic_choice_equals_the_atan2_rule():
+    """The memoryless side and wrap decision without atan2 (`_choice`: sign logic, division-free
+    nearest-point test) equal the rule written with arctan2 (NumPy), with and without a
+    sidesite, incl. sidesites on the lines through p0 / p1 and the centre and Delta = +-pi."""
+    rng = np.random.default_rng(92)
+    P = _edge_circle_cases(rng, R)
+    x0, y0, x1, y1 = P.T
+    n = len(x0)
+    ang = rng.uniform(-np.pi, np.pi, n)
+    sx, sy = 1.5 * R * np.cos(ang), 1.5 * R * np.sin(ang)
+    # sidesites along p0 (phi1 = 0), opposite p0 (phi1 = pi), along p1 (phi2 = 0)
+    sx[:40], sy[:40] = 2 * x0[:40], 2 * y0[:40]
+    sx[40:80], sy[40:80] = -x0[40:80], -y0[40:80]
+    sx[80:120], sy[80:120] = 3 * x1[80:120], 3 * y1[80:120]
+    k = cyl._circle(x0, y0, x1, y1, jnp.asarray(R))
+    for side_xy in (None, (sx, sy)):
+        want_side, want_wraps = _numpy_choice(x0, y0, x1, y1, R, side_xy)
+        side, wraps = cyl._choice(x0, y0, x1, y1, jnp.asarray(R), k, side_xy)
+        np.testing.assert_array_equal(np.asarray(wraps), want_wraps)
+        np.testing.assert_array_equal(np.asarray(side)[want_wraps], want_side[want_wraps])
+        assert 0.1 < want_wraps.mean() < 0.9
+
+
+def test_atan2_fusible_accuracy_signs_and_derivative():
+    """`numerics.atan2_fusible` vs NumPy's arctan2: within a few ulp in float64 and float32
+    (incl. the octant edges, signed zeros, +-pi), and its JVP is the closed form."""
+    from wrapjax._src.numerics import atan2_fusible
+
+    rng = np.random.default_rng(93)
+    y = rng.normal(size=20000) * 10.0 ** rng.uniform(-4, 4, 20000)
+    x = rng.normal(size=20000) * 10.0 ** rng.uniform(-4, 4, 20000)
+    t = np.tan(np.pi / 8)
+    edges = [(1.0, 1.0), (-1.0, 1.0), (t, 1.0), (0.66, 1.0), (1.0, 0.0), (1.0, -0.0)]
+    edges += [(0.0, -1.0), (-0.0, -1.0), (0.0, 1.0), (-0.0, 1.0), (0.0, 0.0), (-0.0, 0.0)]
+    y = np.concatenate([y, [e[0] for e in edges]])
+    x = np.concatenate([x, [e[1] for e in edges]])
+    for dt, tol in ((np.float64, 4e-16), (np.float32, 3e-7)):
+        yd, xd = y.astype(dt), x.astype(dt)
+        got = np.asarray(atan2_fusible(jnp.asarray(yd), jnp.asarray(xd)), np.float64)
+        want = np.arctan2(yd.astype(np.float64), xd.astype(np.float64))
+        assert np.max(np.abs(got - want)) <= tol * 2
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    g = jax.vmap(jax.grad(atan2_fusible, argnums=(0, 1)))(jnp.asarray(y[:-2]), jnp.asarray(x[:-2]))
+    r2 = x[:-2] ** 2 + y[:-2] ** 2
+    np.testing.assert_allclose(np.asarray(g[0]), x[:-2] / r2, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(g[1]), -y[:-2] / r2, rtol=1e-14)

@@ -150,3 +150,60 @@ def acos(c: jax.Array) -> jax.Array:
     """`jnp.arccos(c)` for c in [-1, 1] (rad, in [0, pi]) as 2 atan2(sqrt(1 - c), sqrt(1 + c)),
     vectorised like `atan2` (accurate near c = +-1, where 1 -+ c is exact)."""
     return 2.0 * atan2(jnp.sqrt(1.0 - c), jnp.sqrt(1.0 + c))
+
+
+@jax.custom_jvp
+def atan2_fusible(y: jax.Array, x: jax.Array) -> jax.Array:
+    """`atan2` (same range, signs, accuracy class and closed-form derivative) written so that
+    XLA fuses it into ONE elementwise loop with its neighbours: its one division is a reciprocal
+    used once (``u = num * (1 / den)``; XLA does not fuse an expensive op, such as a divide,
+    into a consumer that reads it more than once, so `atan2`'s ``u = num / den``, read by the
+    polynomial several times, cuts a kernel into several loops that each re-read their inputs).
+    The extra rounding of the reciprocal costs about one unit in the last place: max |error|
+    ~5e-16 rad in float64, ~3e-7 rad in float32 (tests/test_kernel_cylinder.py).
+
+    Args:
+        y, x: arrays of one floating dtype (broadcastable).
+
+    Returns:
+        The angle of (x, y), rad, in (-pi, pi].
+    """
+    y, x = jnp.asarray(y), jnp.asarray(x)
+    dtype = jnp.result_type(y, x)
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    swap = ay > ax
+    num = jnp.minimum(ax, ay)
+    den = jnp.maximum(ax, ay)
+    f64 = dtype == jnp.float64
+    big = num > (0.66 if f64 else 0.41421356237309503) * den
+    inv = 1.0 / jnp.where(big, num + den, jnp.where(den > 0, den, 1.0))
+    u = jnp.where(big, num - den, num) * inv
+    z = u * u
+    if f64:
+        p = _ATAN_P64[0]
+        for c in _ATAN_P64[1:]:
+            p = p * z + c
+        q = z + _ATAN_Q64[0]
+        for c in _ATAN_Q64[1:]:
+            q = q * z + c
+        r = u + u * (z * p * (1.0 / q))
+        r = jnp.where(big, (0.25 * math.pi + _PIO4_LO) + r, r)
+        r = jnp.where(swap, (0.5 * math.pi - r) + _PIO2_LO, r)
+        r = jnp.where(x < 0, (math.pi - r) + 2.0 * _PIO2_LO, r)
+    else:
+        p = _ATAN_P32[0]
+        for c in _ATAN_P32[1:]:
+            p = p * z + c
+        r = u + u * (z * p)
+        r = jnp.where(big, np.float32(0.25 * math.pi) + r, r)
+        r = jnp.where(swap, np.float32(0.5 * math.pi) - r, r)
+        r = jnp.where(x < 0, np.float32(math.pi) - r, r)
+    return jnp.where(jnp.signbit(y), -r, r).astype(dtype)
+
+
+@atan2_fusible.defjvp
+def _atan2_fusible_jvp(primals, tangents):
+    y, x = primals
+    dy, dx = tangents
+    inv_r2 = 1.0 / (x * x + y * y)
+    return atan2_fusible(y, x), (x * dy - y * dx) * inv_r2

@@ -21,6 +21,17 @@ For the side ``s`` (+1: the path turns positively about +z, -1: negatively), wit
 
 The 2D circle pieces (`circle_geometry`, `circle_choice`) are shared with the sphere kernel,
 which solves the same circle problem in the plane of the great circle.
+
+The hot path (`memoryless_state`, `path`; issue 9's speed target) uses lean equivalents
+(`_circle`, `_choice`, `_wrap_arg`): the arc angle ``s Delta - gamma0 - gamma1`` as ONE atan2
+of the complex product ``(c + i s d) (r - i t0) (r - i t1)`` (``c + i d = rho0 rho1
+e^{i Delta}``, ``r - i t = rho e^{-i gamma}``), lifted to its branch by the state's angle; the
+memoryless side and wrap decision by sign logic (no atan2) and a division-free nearest-point
+test; every division a reciprocal read once (`_recip`). XLA on CPU does not fuse a division,
+square root or atan2 into a consumer that reads it more than once, and each unfused value is a
+separate loop over the batch that re-reads its inputs: written this way a kernel call is some
+13 loops instead of 28 to 38 (float32), half the memory traffic. The results equal the
+three-angle forms to rounding (tests/test_kernel_cylinder.py).
 """
 
 from __future__ import annotations
@@ -32,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
-from wrapjax._src.numerics import TWO_PI, atan2, safe_norm_components
+from wrapjax._src.numerics import TWO_PI, atan2, atan2_fusible, safe_norm_components
 
 __all__ = [
     "memoryless_state",
@@ -61,12 +72,28 @@ def _safe_sqrt(x: jax.Array) -> jax.Array:
 
 def _safe_atan2(y: jax.Array, x: jax.Array) -> jax.Array:
     """atan2(y, x) with finite gradients at (0, 0) (value 0 there); float32 by the vectorised
-    `numerics.atan2` (XLA's CPU atan2 is a scalar library call), float64 by `jnp.arctan2`."""
+    `numerics.atan2` (XLA's CPU atan2 is a scalar library call), float64 by `jnp.arctan2`.
+    `CircleGeometry` and the continuity rule (`transition`) use it."""
     zero = (x == 0) & (y == 0)
     x_s = jnp.where(zero, 1.0, x)
     if jnp.result_type(y, x) == jnp.float32:
         return jnp.where(zero, 0.0, atan2(y, x_s))
     return jnp.where(zero, 0.0, jnp.arctan2(y, x_s))
+
+
+def _fused_atan2(y: jax.Array, x: jax.Array) -> jax.Array:
+    """`_safe_atan2` by `numerics.atan2_fusible` in both precisions: vectorised and fused into
+    the kernel's elementwise loop (the hot path: `memoryless_state`, `path`)."""
+    zero = (x == 0) & (y == 0)
+    return jnp.where(zero, 0.0, atan2_fusible(y, jnp.where(zero, 1.0, x)))
+
+
+def _recip(x: jax.Array) -> jax.Array:
+    """1 / x, 0 where x = 0 (finite gradients: double-where). The division is read once (by the
+    select), so XLA fuses it into the loops that use the reciprocal (it does not fuse a division
+    into a consumer that reads it twice)."""
+    nz = x != 0
+    return jnp.where(nz, 1.0 / jnp.where(nz, x, 1.0), 0.0)
 
 
 class CircleGeometry(NamedTuple):
@@ -103,6 +130,114 @@ def circle_geometry(x0, y0, x1, y1, r) -> CircleGeometry:
     gamma1 = _safe_atan2(t1, r_s)
     delta = _safe_atan2(x0 * y1 - y0 * x1, x0 * x1 + y0 * y1)
     return CircleGeometry(rho0sq, rho1sq, t0, t1, gamma0, gamma1, delta, outside)
+
+
+class _Circle(NamedTuple):
+    """The kernels' lean form of the 2D circle problem (no angles): squared distances, tangent
+    distances ``t = sqrt(rho^2 - r^2)`` (0 inside) and ``c + i d = rho0 rho1 e^{i Delta}``
+    (``c = p0 . p1``, ``d = p0 x p1``), ``outside`` as in `CircleGeometry`."""
+
+    rho0sq: jax.Array
+    rho1sq: jax.Array
+    t0: jax.Array
+    t1: jax.Array
+    c: jax.Array
+    d: jax.Array
+    outside: jax.Array
+
+
+def _circle(x0, y0, x1, y1, r) -> _Circle:
+    rsq = r * r
+    rho0sq = x0 * x0 + y0 * y0
+    rho1sq = x1 * x1 + y1 * y1
+    outside = (rho0sq >= rsq) & (rho1sq >= rsq) & (r > 0)
+    t0 = _safe_sqrt(rho0sq - rsq)
+    t1 = _safe_sqrt(rho1sq - rsq)
+    return _Circle(rho0sq, rho1sq, t0, t1, x0 * x1 + y0 * y1, x0 * y1 - y0 * x1, outside)
+
+
+def _wrap_arg(c, d, s, r, t0, t1) -> jax.Array:
+    """``s Delta - gamma0 - gamma1`` reduced to (-pi, pi], rad, by ONE atan2: the argument of
+    ``(c + i s d) (r - i t0) (r - i t1)``, since ``c + i d = rho0 rho1 e^{i Delta}`` and
+    ``r - i t = rho e^{-i gamma}`` (``cos gamma = r / rho``, ``sin gamma = t / rho``). Exact
+    derivative (`numerics.atan2`'s closed-form JVP); 0 where the product is 0."""
+    a = r * r - t0 * t1
+    b = -r * (t0 + t1)
+    sd = s * d
+    return _fused_atan2(sd * a + c * b, c * a - sd * b)
+
+
+def _arg_nonneg(y, x) -> jax.Array:
+    """``_safe_atan2(y, x) >= 0`` without the atan2 (signed zeros as `jnp.arctan2`)."""
+    return (y > 0) | ((y == 0) & ((x >= 0) | ~jnp.signbit(y)))
+
+
+def _arg_pos(y, x) -> jax.Array:
+    """``_safe_atan2(y, x) > 0`` without the atan2."""
+    return (y > 0) | ((y == 0) & (x < 0) & ~jnp.signbit(y))
+
+
+def _arg_neg(y, x) -> jax.Array:
+    """``_safe_atan2(y, x) < 0`` without the atan2."""
+    return (y < 0) | ((y == 0) & (x < 0) & jnp.signbit(y))
+
+
+def _cuts_from(rho0sq, rho1sq, dd, t, r) -> jax.Array:
+    """The straight segment's point nearest the centre, ``p0 + (t / dd) (p1 - p0)`` with ``t =
+    -(p1 - p0) . p0`` clipped to [0, dd], ``dd = |p1 - p0|^2``, is within radius r
+    (`circle_choice`'s test, written without a division; also the sphere's, in 3D)."""
+    rsq = r * r
+    interior = rho0sq * dd - t * t <= rsq * dd
+    return jnp.where(t <= 0, rho0sq <= rsq, jnp.where(t >= dd, rho1sq <= rsq, interior))
+
+
+def _cuts(x0, y0, x1, y1, r, k: _Circle):
+    """(cuts, dd): `_cuts_from` in the plane, and ``|p1 - p0|^2``."""
+    dx = x1 - x0
+    dy = y1 - y0
+    dd = dx * dx + dy * dy
+    return _cuts_from(k.rho0sq, k.rho1sq, dd, -(dx * x0 + dy * y0), r), dd
+
+
+def _choice(x0, y0, x1, y1, r, k: _Circle, side_xy=None):
+    """`circle_choice` on the lean `_Circle`, without atan2 or division: (side, wraps)."""
+    cuts, dd = _cuts(x0, y0, x1, y1, r, k)
+    fine = k.outside & (dd >= MJ_MINVAL) & (r >= MJ_MINVAL)
+    if side_xy is None:
+        return jnp.where(_arg_nonneg(k.d, k.c), 1, -1).astype(jnp.int32), fine & cuts
+    sx, sy = side_xy
+    # The polyline's two turning angles phi1 (p0 -> sidesite), phi2 (sidesite -> p1), each in
+    # (-pi, pi]: the sign of phi1 + phi2 is theirs where they agree, else (|sum| < pi) the sign
+    # of the argument of the product e^{i phi1} e^{i phi2}.
+    c1, d1 = x0 * sx + y0 * sy, x0 * sy - y0 * sx
+    c2, d2 = sx * x1 + sy * y1, sx * y1 - sy * x1
+    n1, n2 = _arg_nonneg(d1, c1), _arg_nonneg(d2, c2)
+    zero1 = (d1 == 0) & (c1 >= 0)
+    zero2 = (d2 == 0) & (c2 >= 0)
+    im = c1 * d2 + d1 * c2
+    mixed = n1 != n2
+    turn_nonneg = (n1 & n2) | (mixed & (im >= 0))
+    turn_pos = (n1 & n2 & ~(zero1 & zero2)) | (mixed & (im > 0))
+    turn_neg = (~n1 & ~n2) | (mixed & (im < 0))
+    forced = (turn_pos & _arg_neg(k.d, k.c)) | (turn_neg & _arg_pos(k.d, k.c))
+    return jnp.where(turn_nonneg, 1, -1).astype(jnp.int32), fine & (cuts | forced)
+
+
+def _memoryless_angle(side, wraps, k: _Circle, r):
+    """`circle_state`'s angle ``(s Delta - gamma0 - gamma1) mod 2 pi`` (0 where not wrapped)."""
+    theta = _wrap_arg(k.c, k.d, side.astype(k.c.dtype), r, k.t0, k.t1)
+    return jnp.where(wraps, jnp.where(theta < 0, theta + TWO_PI, theta), 0.0)
+
+
+def _lean_state(side, wraps, angle, ok) -> WrapSegmentState:
+    side = jnp.where(wraps, side, 0).astype(jnp.int32)
+    shape = jnp.broadcast_shapes(side.shape, angle.shape, ok.shape)
+    return WrapSegmentState(
+        jnp.broadcast_to(side, shape),
+        jnp.zeros(shape, jnp.int32),
+        jnp.broadcast_to(angle, shape),
+        jnp.broadcast_to(ok, shape),
+    )
 
 
 def circle_choice(x0, y0, x1, y1, r, g: CircleGeometry, side_xy=None):
@@ -210,16 +345,16 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     x0, y0, _ = _split(p0)
     x1, y1, _ = _split(p1)
     r = jax.lax.stop_gradient(jnp.asarray(radius, x0.dtype))
-    g = circle_geometry(x0, y0, x1, y1, r)
-    ok = g.outside
+    k = _circle(x0, y0, x1, y1, r)
+    ok = k.outside
     if sidesite is None:
-        side, wraps = circle_choice(x0, y0, x1, y1, r, g)
+        side, wraps = _choice(x0, y0, x1, y1, r, k)
     else:
         sidesite = jax.lax.stop_gradient(jnp.asarray(sidesite, x0.dtype))
         sx, sy, _ = _split(sidesite)
-        side, wraps = circle_choice(x0, y0, x1, y1, r, g, (sx, sy))
+        side, wraps = _choice(x0, y0, x1, y1, r, k, (sx, sy))
         ok = ok & ~_sidesite_inside(sidesite, r)
-    return circle_state(side, wraps, g, ok)
+    return _lean_state(side, wraps, _memoryless_angle(side, wraps, k, r), ok)
 
 
 def transition(
@@ -335,12 +470,14 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
     x1, y1, z1 = _split(p1)
     dtype = x0.dtype
     r = jnp.asarray(radius, dtype)
-    g = circle_geometry(x0, y0, x1, y1, r)
+    g = _circle(x0, y0, x1, y1, r)
     wrapped = state.side != 0
     s = state.side.astype(dtype)
-    raw = s * g.delta - g.gamma0 - g.gamma1
-    k = jax.lax.stop_gradient(jnp.round((state.angle.astype(dtype) - raw) / TWO_PI))
-    alpha = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
+    # alpha = s Delta - gamma0 - gamma1 + 2 pi k: the one-atan2 angle theta (the same modulo
+    # 2 pi) lifted to the branch nearest the gradient-free state.angle.
+    theta = _wrap_arg(g.c, g.d, s, r, g.t0, g.t1)
+    k = jax.lax.stop_gradient(jnp.round((state.angle.astype(dtype) - theta) * (1.0 / TWO_PI)))
+    alpha = jnp.where(wrapped, theta + TWO_PI * k, 0.0)
 
     dz = z1 - z0
     l_xy = g.t0 + g.t1 + r * alpha
@@ -350,18 +487,16 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
 
     # Tangent points, algebraic in the geometry (MuJoCo's formula): T0 = (r / rho0^2) (r p0 +
     # s t0 perp(p0)), T1 = (r / rho1^2) (r p1 - s t1 perp(p1)), perp(x, y) = (-y, x).
-    ok0 = g.rho0sq > 0
-    ok1 = g.rho1sq > 0
-    c0 = r / jnp.where(ok0, g.rho0sq, 1.0)
-    c1 = r / jnp.where(ok1, g.rho1sq, 1.0)
+    c0 = r * _recip(g.rho0sq)
+    c1 = r * _recip(g.rho1sq)
     t0x = c0 * (r * x0 - s * g.t0 * y0)
     t0y = c0 * (r * y0 + s * g.t0 * x0)
     t1x = c1 * (r * x1 + s * g.t1 * y1)
     t1y = c1 * (r * y1 - s * g.t1 * x1)
     has_l = l_xy > 0
-    l_s = jnp.where(has_l, l_xy, 1.0)
-    f0 = jnp.where(has_l, g.t0 / l_s, 0.0)
-    f1 = jnp.where(has_l, (g.t0 + r * alpha) / l_s, 1.0)
+    inv_l = _recip(jnp.where(has_l, l_xy, 1.0))
+    f0 = jnp.where(has_l, g.t0 * inv_l, 0.0)
+    f1 = jnp.where(has_l, (g.t0 + r * alpha) * inv_l, 1.0)
     t0z = z0 + dz * f0
     t1z = z0 + dz * f1
     tangent0 = jnp.stack(

@@ -11,7 +11,9 @@ the centre on one line) MuJoCo's fallback normal is used. The 2D circle problem 
 cylinder's (`cylinder.circle_geometry`, `cylinder.circle_choice`): side ``s = +1`` turns
 positively about ``n`` (from p0 towards p1: the shorter way, arc ``alpha = Delta - gamma0 -
 gamma1``), ``s = -1`` negatively (the longer way, ``alpha = 2 pi - Delta - gamma0 - gamma1``);
-``length = t0 + r alpha + t1``; ``turns`` is always 0.
+``length = t0 + r alpha + t1``; ``turns`` is always 0. `path` and the sidesite-free
+`memoryless_state` use the cylinder's lean forms (one atan2, reciprocals read once; see
+cylinder.py) on `_lean`, the same plane and in-plane coordinates as `_plane_full`.
 
 Continuity (`transition`): the taut frictionless cable on a ball. The path is tangent -
 great-circle arc - tangent in the plane through the centre, p0 and p1; its discrete state is the
@@ -61,14 +63,22 @@ flagged for being near pi: only a step that can turn its plane is.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from wrapjax._src.kernels.cylinder import (
     MJ_MINVAL,
+    _arg_nonneg,
+    _cuts_from,
     _eps,
+    _lean_state,
+    _memoryless_angle,
+    _recip,
+    _safe_sqrt,
     _split,
+    _wrap_arg,
     check_sidesite,
     circle_choice,
     circle_geometry,
@@ -132,6 +142,67 @@ def _plane_full(p0, p1):
     return n0, a0, a1, u1, v1, (nx, ny, nz), cn
 
 
+class _Lean(NamedTuple):
+    """The kernels' lean great-circle problem: `_plane_full`'s orthonormal in-plane frame
+    (``a0 = p0 / |p0|``, ``a1 = n x a0`` normalised; MuJoCo's fallback normal where p0, p1 and
+    the centre are collinear) and p1's in-plane coordinates (u1, v1), then the 2D circle of
+    `cylinder.circle_geometry` without its angles: ``rho^2``, ``t = sqrt(rho^2 - r^2)``,
+    ``c + i d = |p0| (u1 + i v1)``. Every division is a reciprocal read once (`_recip`), so
+    XLA keeps the kernel in a few loops."""
+
+    n0: jax.Array
+    a0: tuple
+    a1: tuple
+    u1: jax.Array
+    v1: jax.Array
+    rho0sq: jax.Array
+    rho1sq: jax.Array
+    t0: jax.Array
+    t1: jax.Array
+    c: jax.Array
+    d: jax.Array
+    outside: jax.Array
+
+
+def _lean(p0, p1, r) -> _Lean:
+    x0, y0, z0 = _split(p0)
+    x1, y1, z1 = _split(p1)
+    n0 = safe_norm_components(x0, y0, z0)
+    inv0 = _recip(n0)
+    a0 = (x0 * inv0, y0 * inv0, z0 * inv0)
+    cx = y0 * z1 - z0 * y1
+    cy = z0 * x1 - x0 * z1
+    cz = x0 * y1 - y0 * x1
+    cn = safe_norm_components(cx, cy, cz)
+    regular = cn >= MJ_MINVAL
+    # MuJoCo's fallback normal (as `_plane_full`): a0 x b, b = ones with a 0 at the largest
+    # component of a0; selected per component, so that one norm serves both branches.
+    ax, ay, az = jnp.abs(x0), jnp.abs(y0), jnp.abs(z0)
+    i1 = (ay > ax) & (ay > az)
+    i2 = (az > ax) & (az > ay)
+    i0 = ~(i1 | i2)
+    bx = jnp.where(i0, 0.0, 1.0)
+    by = jnp.where(i1, 0.0, 1.0)
+    bz = jnp.where(i2, 0.0, 1.0)
+    wx = jnp.where(regular, cx, a0[1] * bz - a0[2] * by)
+    wy = jnp.where(regular, cy, a0[2] * bx - a0[0] * bz)
+    wz = jnp.where(regular, cz, a0[0] * by - a0[1] * bx)
+    inv_w = _recip(safe_norm_components(wx, wy, wz))
+    nx, ny, nz = wx * inv_w, wy * inv_w, wz * inv_w
+    a1 = (ny * a0[2] - nz * a0[1], nz * a0[0] - nx * a0[2], nx * a0[1] - ny * a0[0])
+    inv_a1 = _recip(safe_norm_components(*a1))
+    a1 = (a1[0] * inv_a1, a1[1] * inv_a1, a1[2] * inv_a1)
+    u1 = (x0 * x1 + y0 * y1 + z0 * z1) * inv0
+    v1 = jnp.where(regular, cn * inv0, x1 * a1[0] + y1 * a1[1] + z1 * a1[2])
+    rsq = r * r
+    rho0sq = n0 * n0
+    rho1sq = u1 * u1 + v1 * v1
+    outside = (rho0sq >= rsq) & (rho1sq >= rsq) & (r > 0)
+    t0 = _safe_sqrt(rho0sq - rsq)
+    t1 = _safe_sqrt(rho1sq - rsq)
+    return _Lean(n0, a0, a1, u1, v1, rho0sq, rho1sq, t0, t1, n0 * u1, n0 * v1, outside)
+
+
 def _project(s, a0, a1):
     sx, sy, sz = _split(s)
     return (sx * a0[0] + sy * a0[1] + sz * a0[2], sx * a1[0] + sy * a1[1] + sz * a1[2])
@@ -156,6 +227,20 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     p1 = jax.lax.stop_gradient(jnp.asarray(p1, p0.dtype))
     dtype = p0.dtype
     r = jax.lax.stop_gradient(jnp.asarray(radius, dtype))
+    if sidesite is None:
+        # The lean form (one atan2, reciprocals read once): MuJoCo's choice without a
+        # sidesite is the shorter way, wrapped where the straight segment cuts the sphere.
+        k = _lean(p0, p1, r)
+        dx, dy = k.u1 - k.n0, k.v1
+        dd = dx * dx + dy * dy
+        cuts = _cuts_from(k.rho0sq, k.rho1sq, dd, -(dx * k.n0), r)
+        fine = k.outside & (dd >= MJ_MINVAL) & (r >= MJ_MINVAL)
+        lim = MJ_MINVAL * MJ_MINVAL
+        x1, y1, z1 = _split(p1)
+        n1sq = x1 * x1 + y1 * y1 + z1 * z1
+        wraps = fine & cuts & (k.n0 >= MJ_MINVAL) & (n1sq >= lim)
+        side = jnp.where(_arg_nonneg(k.d, k.c), 1, -1).astype(jnp.int32)
+        return _lean_state(side, wraps, _memoryless_angle(side, wraps, k, r), k.outside)
     n0, a0, a1, u1, v1 = _plane(p0, p1)
     zero = jnp.zeros_like(n0)
     g = circle_geometry(n0, zero, u1, v1, r)
@@ -288,28 +373,27 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
     r = jnp.asarray(radius, dtype)
     x0, y0, z0 = _split(p0)
     x1, y1, z1 = _split(p1)
-    n0, a0, a1, u1, v1 = _plane(p0, p1)
-    g = circle_geometry(n0, jnp.zeros_like(n0), u1, v1, r)
+    g = _lean(p0, p1, r)
     wrapped = state.side != 0
     s = state.side.astype(dtype)
-    raw = s * g.delta - g.gamma0 - g.gamma1
-    k = jax.lax.stop_gradient(jnp.round((state.angle.astype(dtype) - raw) / TWO_PI))
-    alpha = jnp.where(wrapped, raw + TWO_PI * k, 0.0)
+    # alpha = s Delta - gamma0 - gamma1 + 2 pi k: one atan2, lifted to the branch nearest the
+    # gradient-free state.angle (as the cylinder's `path`).
+    theta = _wrap_arg(g.c, g.d, s, r, g.t0, g.t1)
+    k = jax.lax.stop_gradient(jnp.round((state.angle.astype(dtype) - theta) * (1.0 / TWO_PI)))
+    alpha = jnp.where(wrapped, theta + TWO_PI * k, 0.0)
     len_wrapped = g.t0 + g.t1 + r * alpha
     len_free = safe_norm_components(x1 - x0, y1 - y0, z1 - z0)
     length = jnp.where(wrapped, len_wrapped, len_free)
 
     # In-plane tangent points (the cylinder's formula with p0 = (|p0|, 0)), then to 3D.
-    ok0 = g.rho0sq > 0
-    ok1 = g.rho1sq > 0
-    c0 = r / jnp.where(ok0, g.rho0sq, 1.0)
-    c1 = r / jnp.where(ok1, g.rho1sq, 1.0)
-    t0u = c0 * r * n0
-    t0v = c0 * s * g.t0 * n0
-    t1u = c1 * (r * u1 + s * g.t1 * v1)
-    t1v = c1 * (r * v1 - s * g.t1 * u1)
-    t0 = [t0u * a0[i] + t0v * a1[i] for i in range(3)]
-    t1 = [t1u * a0[i] + t1v * a1[i] for i in range(3)]
+    c0 = r * _recip(g.rho0sq)
+    c1 = r * _recip(g.rho1sq)
+    t0u = c0 * r * g.n0
+    t0v = c0 * s * g.t0 * g.n0
+    t1u = c1 * (r * g.u1 + s * g.t1 * g.v1)
+    t1v = c1 * (r * g.v1 - s * g.t1 * g.u1)
+    t0 = [t0u * g.a0[i] + t0v * g.a1[i] for i in range(3)]
+    t1 = [t1u * g.a0[i] + t1v * g.a1[i] for i in range(3)]
     tangent0 = jnp.stack([jnp.where(wrapped, t0[i], q) for i, q in enumerate((x1, y1, z1))], -1)
     tangent1 = jnp.stack([jnp.where(wrapped, t1[i], q) for i, q in enumerate((x0, y0, z0))], -1)
     tol = 64.0 * _eps(dtype)

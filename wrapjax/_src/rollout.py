@@ -98,10 +98,53 @@ class Certificate(NamedTuple):
     free: jax.Array
 
 
-def _certify(robot: Robot, R: jax.Array, geom: CableGeometry) -> Certificate:
-    """Both certificates of every step: a bound below pi on the relevant angle's change."""
-    b = step_bound(robot, R, geom)
-    return Certificate(b.exists & (b.wrap_rad < math.pi), b.exists & (b.phi_rad < math.pi))
+def _certify(robot: Robot, R: jax.Array, geom: CableGeometry) -> tuple[Certificate, jax.Array]:
+    """Both certificates of the steps 1 to T-1 (each (T-1, m)): a bound below pi on the
+    relevant angle's change; and the certificate (m,) of sample 0, a zero step (both hold
+    where its bound exists).
+
+    The steps' rotation angles (T-1,) are computed once and stored (they would otherwise be
+    recomputed for every cable inside the fused loop), and the samples' shift is taken by
+    slices, not by a concatenation inside the loop.
+    """
+    turn, tilt = jax.lax.optimization_barrier(_step_turn_tilt(R))
+    rho = jnp.where(geom.outside, geom.rho, robot.a)
+    b = _bounds(robot, turn[:, None], tilt[:, None], rho[:-1], rho[1:])
+    cert = Certificate(b.exists & (b.wrap_rad < math.pi), b.exists & (b.phi_rad < math.pi))
+    return cert, rho[0] > robot.a
+
+
+def _step_turn_tilt(R: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(turn, tilt), each (T-1,), rad: the angle of the shortest rotation from R[t-1] to R[t]
+    about the link axis (theta |k_z|) and across it (theta |k_perp|), see `step_bound`."""
+    # Elementwise sums over the 9 (3) components rather than small dot products, so that XLA
+    # fuses them into one loop: trace(R[t-1]^T R[t]) and (R[t-1]^T R[t])[2, 2].
+    R0, R1 = R[:-1], R[1:]
+    rzz = R0[:, 0, 2] * R1[:, 0, 2] + R0[:, 1, 2] * R1[:, 1, 2] + R0[:, 2, 2] * R1[:, 2, 2]
+    tr = rzz
+    for j in range(2):
+        tr = tr + R0[:, 0, j] * R1[:, 0, j] + R0[:, 1, j] * R1[:, 1, j] + R0[:, 2, j] * R1[:, 2, j]
+    c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    theta = acos(c)
+    # (R^T R')_zz = cos(theta) + (1 - cos(theta)) k_z^2; tiny steps: take |k_z| = |k_perp| = 1.
+    resolved = (1.0 - c) > 1e-9
+    kz2 = jnp.clip((rzz - c) / jnp.where(resolved, 1.0 - c, 1.0), 0.0, 1.0)
+    kz = jnp.where(resolved, jnp.sqrt(kz2), 1.0)
+    kperp = jnp.where(resolved, jnp.sqrt(1.0 - kz2), 1.0)
+    return theta * kz, theta * kperp
+
+
+def _bounds(robot: Robot, turn, tilt, rho_prev, rho) -> StepBound:
+    """`step_bound` from the steps' turn and tilt (S, 1) and the guarded rho (S, m) at both
+    ends of each step."""
+    Z = (jnp.linalg.norm(robot.P, axis=-1) + jnp.abs(robot.h))[None, :]
+    a = robot.a
+    rho_lo = jnp.minimum(rho_prev, rho) - tilt * Z
+    exists = rho_lo > a
+    r = jnp.where(exists, rho_lo, 2.0 * a)
+    phi_rad = turn + tilt * Z / r
+    wrap_rad = phi_rad + tilt * Z * a / (r * jnp.sqrt(r * r - a * a))
+    return StepBound(wrap_rad, phi_rad, exists)
 
 
 def step_bound(robot: Robot, R: jax.Array, geom: CableGeometry) -> StepBound:
@@ -120,35 +163,15 @@ def step_bound(robot: Robot, R: jax.Array, geom: CableGeometry) -> StepBound:
     and the step is not certified. Sample 0 (evaluated from the given state at R[0]) has a
     zero step.
     """
-    # Elementwise sums over the 9 (3) components rather than small dot products, so that XLA
-    # fuses them into one loop: trace(R[t-1]^T R[t]) and (R[t-1]^T R[t])[2, 2].
-    R0, R1 = R[:-1], R[1:]
-    rzz = R0[:, 0, 2] * R1[:, 0, 2] + R0[:, 1, 2] * R1[:, 1, 2] + R0[:, 2, 2] * R1[:, 2, 2]
-    tr = rzz
-    for j in range(2):
-        tr = tr + R0[:, 0, j] * R1[:, 0, j] + R0[:, 1, j] * R1[:, 1, j] + R0[:, 2, j] * R1[:, 2, j]
-    c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    theta = acos(c)
-    # (R^T R')_zz = cos(theta) + (1 - cos(theta)) k_z^2; tiny steps: take |k_z| = |k_perp| = 1.
-    resolved = (1.0 - c) > 1e-9
-    kz2 = jnp.clip((rzz - c) / jnp.where(resolved, 1.0 - c, 1.0), 0.0, 1.0)
-    kz = jnp.where(resolved, jnp.sqrt(kz2), 1.0)
-    kperp = jnp.where(resolved, jnp.sqrt(1.0 - kz2), 1.0)
+    turn, tilt = _step_turn_tilt(R)
     zero = jnp.zeros((1,), R.dtype)
-    turn = jnp.concatenate([zero, theta * kz])[:, None]  # rotation about the link axis
-    tilt = jnp.concatenate([zero, theta * kperp])[:, None]  # rotation across it
-    Z = (jnp.linalg.norm(robot.P, axis=-1) + jnp.abs(robot.h))[None, :]
-    a = robot.a
-    rho = jnp.where(geom.outside, geom.rho, a)
-    rho_lo = jnp.minimum(jnp.concatenate([rho[:1], rho[:-1]]), rho) - tilt * Z
-    exists = rho_lo > a
-    r = jnp.where(exists, rho_lo, 2.0 * a)
-    phi_rad = turn + tilt * Z / r
-    wrap_rad = phi_rad + tilt * Z * a / (r * jnp.sqrt(r * r - a * a))
-    return StepBound(wrap_rad, phi_rad, exists)
+    turn = jnp.concatenate([zero, turn])[:, None]  # rotation about the link axis
+    tilt = jnp.concatenate([zero, tilt])[:, None]  # rotation across it
+    rho = jnp.where(geom.outside, geom.rho, robot.a)
+    return _bounds(robot, turn, tilt, jnp.concatenate([rho[:1], rho[:-1]]), rho)
 
 
-def _transition_scan(state0: WrapState, phi, beta, outside, cert: Certificate, max_step_rad):
+def _transition_scan(state0: WrapState, phi, beta, outside, cert, max_step_rad):
     """Runs the discrete recurrence over samples; returns (final state, per-sample states).
 
     The arithmetic is that of `wrap_transition` (`transition_core`); the lift of phi next to
@@ -160,10 +183,14 @@ def _transition_scan(state0: WrapState, phi, beta, outside, cert: Certificate, m
     # phi at the previous sample (sample 0: the state is given at this pose, a zero step).
     phi_free = jnp.concatenate([phi[:1], lift_phi(phi[1:], phi[:-1])])
     lam, w, n, amb = _transition_parallel(state0, phi, beta, phi_free, outside, max_step_rad)
-    # ok_t = ok_{t-1} & good_t & ~amb_t: a cumulative AND along the samples.
-    lam_prev = jnp.concatenate([state0.lam[None], lam[:-1]])
-    good = outside & jnp.where(lam_prev != 0, cert.wrapped, cert.free)
-    ok = state0.ok[None] & _before_first(~(good & ~amb))
+    # ok_t = ok_{t-1} & good_t & ~amb_t: a cumulative AND along the samples (sample 0, a zero
+    # step, is certified where its bound exists; the steps 1 to T-1 by slices).
+    cert, cert0 = cert
+    good0 = outside[0] & cert0 & ~amb[0]
+    good = outside[1:] & jnp.where(lam[:-1] != 0, cert.wrapped, cert.free) & ~amb[1:]
+    T = phi.shape[0]
+    first_bad = jnp.where(good0, jnp.minimum(_first_true(~good), T - 1) + 1, 0)
+    ok = state0.ok[None] & (jax.lax.broadcasted_iota(jnp.int32, phi.shape, 0) < first_bad[None])
     states = WrapState(lam, n, w.astype(state0.w.dtype), ok)
     return jax.tree_util.tree_map(lambda x: x[-1], states), states
 
@@ -173,7 +200,7 @@ def _first_true(flags: jax.Array) -> jax.Array:
     length of axis 0 where there is none. One reduction (no cumulative scan)."""
     T = flags.shape[0]
     iota = jax.lax.broadcasted_iota(jnp.int32, flags.shape, 0)
-    return jnp.min(jnp.where(flags, iota, T), axis=0)
+    return jnp.min(jnp.where(flags, iota, T), axis=0, initial=T)
 
 
 def _before_first(flags: jax.Array) -> jax.Array:

@@ -60,6 +60,18 @@ def test_converts_sizes_and_paths():
         assert len(model.wrap_segments) == 1
 
 
+def test_inside_sidesite_loads_as_an_inside_wrap():
+    # MuJoCo's test: the sidesite's 3D distance from the geom's centre below the radius
+    src = xml(
+        '<spatial name="ins"><site site="w0"/><geom geom="cyl" sidesite="in"/><site site="s1"/>'
+        '</spatial><spatial><site site="w0"/><geom geom="cyl" sidesite="out"/><site site="s1"/>'
+        "</spatial>"
+    )
+    model = wj.load_mjcf(src)
+    assert model.wrap_inside == (True, False)
+    assert model.tendons[0][1].sidesite == model.site_names.index("in")
+
+
 def test_loads_from_a_file(tmp_path):
     p = tmp_path / "m.xml"
     p.write_text(xml('<spatial><site site="w0"/><site site="s1"/></spatial>'))
@@ -74,12 +86,6 @@ def test_loads_from_a_file(tmp_path):
             '<fixed name="fx"><joint joint="j" coef="1"/></fixed>',
             "",
             r"tendon 1 \('fx'\), path element 1: fixed tendons \(joint 'j'\)",
-        ),
-        (
-            '<spatial name="ins"><site site="w0"/><geom geom="cyl" sidesite="in"/>'
-            '<site site="s1"/></spatial>',
-            "",
-            r"tendon 1 \('ins'\), path element 2: sidesite .*'in'.* inside .*inside wrapping",
         ),
         (
             '<spatial><site site="w0"/><geom geom="cyl" sidesite="far"/><site site="s1"/>'

@@ -253,10 +253,6 @@ def test_bad_paths_and_inputs(tmp_path):
             dict(jnt_type=("ball",), jnt_limited=(True,), jnt_range=[[0.1, 1.0]]),
             r"joint 1 .*limited ball joint's range must start at 0",
         ),
-        (
-            dict(site_pos=[[1.0, 0.2, 0.0], [0.0, 0.5, 0.1], [0.0, 0.05, 0.0]]),
-            r"tendon 1, element 2: sidesite .* inside its wrap surface .*inside wrapping",
-        ),
     ],
 )
 def test_features_mujoco_cannot_express_are_refused_by_name(kw, match, tmp_path):

@@ -212,8 +212,8 @@ def test_load_qpos_csv_public_with_range_warning(tmp_path):
 # Every MJCF XML in myo-sim 0.2.3 through `load_mjcf` (issue 9 (f)): the 13 stand-alone models
 # load (elbow x5, finger x3, myolegs_osl, 4 scenes without tendons); the other 38 files are
 # <mujocoinclude> fragments that MuJoCo does not compile alone. Assembled from those fragments,
-# myolegs (80 tendons), myolegs26 (26) and myotorso (210) load; arm + torso (277 tendons) is
-# refused: 14 sidesites inside their wrap geoms (MuJoCo's inside wrapping) in 14 tendons.
+# myolegs (80 tendons), myolegs26 (26), myotorso (210) and arm + torso (277 tendons, with 14
+# sidesites inside their wrap geoms: MuJoCo's inside wrapping, in 14 tendons) load.
 MYO_MODELS = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models")
 
 
@@ -241,23 +241,20 @@ def test_myo_sim_survey_refusal_reasons(tmp_path):
         + inc("arm", "assets", "myoarm_r_tendon.xml")
         + "</mujoco>"
     )
-    with pytest.raises(ValueError) as e:
-        wj.load_mjcf(tmp_path / "arm.xml")
-    msg = str(e.value)
-    assert msg.startswith(
-        f"{tmp_path / 'arm.xml'}: tendon 216 ('DELT2_tendon'), path element 4: sidesite 694 "
-        "('Deltoid2_ellipsoid_DELT2_2_sidesite_r') lies inside its wrap geom 49 "
-        "('Deltoid2_ellipsoid_DELT2') (sphere of radius 0.02973, the sidesite 0.02849 from its "
-        "centre): MuJoCo's inside wrapping is not supported"
-    ), msg
-    assert "(and 13 more refused path elements: 13 inside wrapping; in tendon 217 " in msg
-    assert "\n" not in msg
+    arm = wj.load_mjcf(tmp_path / "arm.xml")
+    assert arm.ntendon == 277
+    inside = [k for k, f in enumerate(arm.wrap_inside) if f]
+    assert len(inside) == 14 and len({arm.wrap_segments[k].tendon for k in inside}) == 14
+    w = arm.wrap_segments[inside[0]]
+    assert arm.tendon_names[w.tendon] == "DELT2_tendon" and w.tendon == 215
+    assert arm.site_names[w.sidesite] == "Deltoid2_ellipsoid_DELT2_2_sidesite_r"
+    assert arm.wrap_names[w.surface] == "Deltoid2_ellipsoid_DELT2"
     # The sidesite's distance from the geom's centre, from MuJoCo's own world poses.
     m = mujoco.MjModel.from_xml_path(str(tmp_path / "arm.xml"))
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "Deltoid2_ellipsoid_DELT2_2_sidesite_r")
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "Deltoid2_ellipsoid_DELT2")
-    assert (s, g) == (693, 48)  # 0-based: sidesite 694, geom 49 in the message
+    assert (s, g) == (693, 48)
     dist = np.linalg.norm(d.site_xpos[s] - d.geom_xpos[g])
     assert round(float(dist), 5) == 0.02849 and dist < m.geom_size[g, 0]

@@ -3,7 +3,8 @@
 MuJoCo's compiler does the parsing (defaults, includes, frames, angle units); the `Model` is read
 from the compiled mjModel's arrays. Supported: bodies, hinge/slide/ball/free joints, sites, and
 spatial tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite on
-the geom's own body and outside the surface) and pulleys. Anything else that changes tendon
+the geom's own body: outside the surface it picks the side; inside it, MuJoCo's inside wrapping,
+`Model.wrap_inside`, kernels/inside.py) and pulleys. Anything else that changes tendon
 kinematics is refused with a ValueError naming the file, the tendon (1-based, and its name),
 the path element (1-based) and the geom / site / joint, with the reason; the message counts
 the model's other refused path elements by kind and names their tendons.
@@ -75,7 +76,7 @@ def load_mjcf(source: Any) -> Model:
     Raises:
         ValueError: naming the file and the tendon (name or 1-based index) / joint / body and
             the element that is not supported (fixed tendons, other wrap geoms, sidesites
-            inside the surface or on another body, mocap bodies, unknown joint types).
+            on another body, mocap bodies, unknown joint types).
     """
     import mujoco
 
@@ -140,19 +141,9 @@ def load_mjcf(source: Any) -> Model:
                         )
                         refused.append((t, "sidesite on another body", f"{el}: {msg}"))
                         continue
-                    # The sidesite in the geom frame (a fixed point, same body); MuJoCo wraps
-                    # inside when its distance from the geom's centre is below the radius.
-                    dist = float(np.linalg.norm(_site_in_geom(m, side, obj)))
-                    radius = float(m.geom_size[obj, 0])
-                    if dist < radius:
-                        shape = "sphere" if gt == G.mjGEOM_SPHERE else "cylinder"
-                        msg = (
-                            f"{sl} lies inside its wrap {gl} ({shape} of radius {radius:.4g}, "
-                            f"the sidesite {dist:.4g} from its centre): MuJoCo's inside "
-                            f"wrapping is not supported"
-                        )
-                        refused.append((t, "inside wrapping", f"{el}: {msg}"))
-                        continue
+                    # A sidesite inside the surface (a fixed point in the geom frame, same
+                    # body) selects MuJoCo's inside wrapping: the Model derives it
+                    # (`Model.wrap_inside`) from the same arrays.
                 if obj not in surf_of:
                     surf_of[obj] = len(surf_of)
                 path.append(PathElement("wrap", surf_of[obj], side))
@@ -208,12 +199,3 @@ def _more(rest: list[tuple[int, str, str]], tendon_names: list[str]) -> str:
     names += f" and {len(ts) - 5} more" if len(ts) > 5 else ""
     by_kind = ", ".join(f"{n} {k}" for k, n in kinds.items())
     return f" (and {len(rest)} more refused path elements: {by_kind}; in {names})"
-
-
-def _site_in_geom(m, site: int, geom: int) -> np.ndarray:
-    """Position of `site` in the frame of `geom` (both on the same body)."""
-    import mujoco
-
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, m.geom_quat[geom])
-    return R.reshape(3, 3).T @ (m.site_pos[site] - m.geom_pos[geom])

@@ -21,9 +21,10 @@ kinematics never uses) are not written.
 Refused with a ValueError naming the body / joint / tendon: a body order that is not MuJoCo's
 (depth first, children in order: MuJoCo would renumber bodies, joints and qpos); a free joint on
 a body that is not a child of the world (MuJoCo: "free joint can only be used on top level"); a
-limited ball joint whose range does not start at 0 (MuJoCo requires it); a sidesite on its wrap
-surface's body and inside the surface (MuJoCo would switch to inside wrapping, which wrapjax
-does not model). A model with traced arrays (inside `jit`) is a TypeError.
+limited ball joint whose range does not start at 0 (MuJoCo requires it). A sidesite inside its
+wrap surface is written like any other: MuJoCo then wraps inside, as the `Model` does
+(`Model.wrap_inside`, the same test on the same numbers). A model with traced arrays (inside
+`jit`) is a TypeError.
 """
 
 from __future__ import annotations
@@ -139,21 +140,6 @@ def _check(model: Model, arr: dict[str, np.ndarray]) -> None:
                 f"{label}: a limited ball joint's range must start at 0 in MuJoCo, got "
                 f"{arr['jnt_range'][j].tolist()}"
             )
-    for t, path in enumerate(model.tendons):
-        for k, e in enumerate(path):
-            if e.kind != "wrap" or e.sidesite < 0:
-                continue
-            s, g = e.sidesite, e.index
-            if model.site_body[s] != model.wrap_body[g]:
-                continue
-            rel = _quat_mat(arr["wrap_quat"][g]).T @ (arr["site_pos"][s] - arr["wrap_pos"][g])
-            if np.linalg.norm(rel) < arr["wrap_radius"][g]:
-                raise ValueError(
-                    f"{model.tendon_label(t)}, element {k + 1}: sidesite "
-                    f"{model.site_names[s]!r} lies inside its wrap surface "
-                    f"{model.wrap_names[g]!r}: MuJoCo would use inside wrapping, which wrapjax "
-                    "does not model; move the sidesite outside"
-                )
 
 
 def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:

@@ -149,10 +149,18 @@ def _newton(A, B, G, tol):
     return phi, done & ~fail
 
 
-def inside_contact_2d(ex0, ey0, ex1, ey1, radius) -> InsideContact:
+def inside_contact_2d(ex0, ey0, ex1, ey1, radius, tol: float | None = None) -> InsideContact:
     """MuJoCo's 2D inside wrap (``wrap_inside``) of end points d0 = (ex0, ey0), d1 = (ex1, ey1)
     about the circle of `radius` centred at the origin (see the module doc), elementwise with
-    broadcasting; differentiable in all inputs."""
+    broadcasting; differentiable in all inputs.
+
+    The value of P is MuJoCo's Newton iterate (stopped at ``|F| <= tol``, default MuJoCo's
+    ``numerics.INSIDE_NEWTON_TOL``, ``INSIDE_NEWTON_TOL32`` in float32); its derivative is that
+    of the exact reflection point (implicit-function theorem at the iterate), which differs
+    from a finite difference of the stopped iterate by the order of the iterate's own error
+    (``|dphi| ~ |F| / |F_phi|``, ``|F_phi|`` in (0, 2]). Lengths are stationary in P, so their values and derivatives are
+    second-order insensitive to it. A smaller `tol` (e.g. 1e-13 in float64) gives the
+    reflection point to rounding."""
     ex0, ey0, ex1, ey1, r = jnp.broadcast_arrays(
         *[jnp.asarray(v) for v in jnp.broadcast_arrays(ex0, ey0, ex1, ey1)],
         jnp.asarray(radius, jnp.result_type(ex0)),
@@ -178,7 +186,7 @@ def inside_contact_2d(ex0, ey0, ex1, ey1, radius) -> InsideContact:
     A_v = jnp.where(use, rv / l0s, 0.5)
     B_v = jnp.where(use, rv / l1s, 0.5)
     G_v = jnp.where(use, jnp.arccos(jnp.clip(cos_g, -1.0, 1.0)), 1.0)
-    phi_v, conv = _newton(A_v, B_v, G_v, _tol(dtype))
+    phi_v, conv = _newton(A_v, B_v, G_v, _tol(dtype) if tol is None else tol)
     conv = use & conv
 
     # Differentiable quantities on inputs sanitised where the Newton branch is not used (so that

@@ -593,10 +593,12 @@ def tendon_step_certificate(model: Model, Q: jax.Array) -> TendonStepCertificate
     cyl_wrapped = b.exists & (b.wrap_rad < CYLINDER_LIMIT_RAD)
     sph_pos = b.exists & (b.normal_rad < SPHERE_NORMAL_LIMIT_RAD)
     sph_neg = sph_pos & (b.long_arc_max_rad <= SPHERE_LONG_ARC_LIMIT_RAD)
+    # MuJoCo's inside wraps (kernels/inside.py) carry nothing: every step is right.
+    inside = jnp.asarray(np.asarray(model.wrap_inside, bool)).reshape(-1)
     return TendonStepCertificate(
-        jnp.where(sphere, b.exists, cyl_straight),
-        jnp.where(sphere, sph_pos, cyl_wrapped),
-        jnp.where(sphere, sph_neg, cyl_wrapped),
+        jnp.where(sphere, b.exists, cyl_straight) | inside,
+        jnp.where(sphere, sph_pos, cyl_wrapped) | inside,
+        jnp.where(sphere, sph_neg, cyl_wrapped) | inside,
     )
 
 

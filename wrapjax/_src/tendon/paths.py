@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wrapjax._src.kernels.inside import INSIDE_KERNELS
 from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentPath, WrapSegmentState
 from wrapjax._src.numerics import safe_norm_components
 from wrapjax._src.tree.kinematics import (
@@ -92,15 +93,24 @@ def _idx(values) -> jax.Array:
     return jnp.asarray(np.asarray(values, dtype=np.int32).reshape(-1))
 
 
+# The kernel of each group kind: the surface type, or the surface type + "_inside" for MuJoCo's
+# inside wraps (`Model.wrap_inside`, kernels/inside.py).
+_KERNELS = {**SURFACE_KERNELS, **INSIDE_KERNELS}
+
+
+def _kind(model: Model, k: int, w) -> str:
+    return model.wrap_type[w.surface] + ("_inside" if model.wrap_inside[k] else "")
+
+
 def _groups(model: Model) -> list[tuple[str, bool, np.ndarray]]:
-    """Static groups of wrap segments that share a surface type and sidesite presence."""
+    """Static groups of wrap segments that share a kernel kind and sidesite presence."""
     out = []
-    for kind in SURFACE_KERNELS:
+    for kind in _KERNELS:
         for has_side in (False, True):
             idx = [
                 k
                 for k, w in enumerate(model.wrap_segments)
-                if model.wrap_type[w.surface] == kind and (w.sidesite >= 0) == has_side
+                if _kind(model, k, w) == kind and (w.sidesite >= 0) == has_side
             ]
             if idx:
                 out.append((kind, has_side, np.asarray(idx, dtype=np.int32)))
@@ -238,7 +248,7 @@ def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path
     states: list = [None] * len(ws)
     paths: list = [None] * len(ws)
     for kind, has_side, idx in _groups(model):
-        mod = SURFACE_KERNELS[kind]
+        mod = _KERNELS[kind]
         mem = [int(k) for k in idx]
         p0 = _comp_stack([ctx.site_in_surface(ws[k].site0, ws[k].surface) for k in mem], dt)
         p1 = _comp_stack([ctx.site_in_surface(ws[k].site1, ws[k].surface) for k in mem], dt)
@@ -312,7 +322,7 @@ def _dispatch(model: Model, fn, geom: WrapGeometry, empty, *extra):
         def take(x, j=j):
             return jax.tree_util.tree_map(lambda a: a[j], x)
 
-        parts.append(fn(SURFACE_KERNELS[kind], take(geom), has_side, *[take(e) for e in extra]))
+        parts.append(fn(_KERNELS[kind], take(geom), has_side, *[take(e) for e in extra]))
         order.append(idx)
     inv = jnp.asarray(np.argsort(np.concatenate(order)))
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0)[inv], *parts)

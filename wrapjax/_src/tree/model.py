@@ -110,6 +110,7 @@ _STATIC = (
     "wrap_body",
     "wrap_type",
     "tendons",
+    "wrap_inside",
     "body_names",
     "jnt_names",
     "site_names",
@@ -188,6 +189,10 @@ class Model:
         jnt_type, jnt_body, jnt_limited: per-joint type, body and whether limited.
         site_body, wrap_body, wrap_type: per-site body; per-surface body and type.
         tendons: per tendon, its path as a tuple of `PathElement`.
+        wrap_inside: per wrap segment (`wrap_segments` order), whether it is one of MuJoCo's
+            inside wraps: its sidesite is on the surface's body and inside the surface, ``|s| <
+            radius`` with ``s`` the sidesite in the surface frame (kernels/inside.py). Derived by
+            the constructor from the arrays (static: a transformed model keeps it).
         body_names, jnt_names, site_names, wrap_names, tendon_names: names for messages.
     """
 
@@ -211,6 +216,7 @@ class Model:
     wrap_body: tuple[int, ...]
     wrap_type: tuple[str, ...]
     tendons: tuple[tuple[PathElement, ...], ...]
+    wrap_inside: tuple[bool, ...]
     body_names: tuple[str, ...]
     jnt_names: tuple[str, ...]
     site_names: tuple[str, ...]
@@ -371,6 +377,7 @@ class Model:
         for t, path in enumerate(paths):
             _check_path(self, t, path, nsite, nsurf, npul)
         s(self, "tendons", paths)
+        s(self, "wrap_inside", _wrap_inside(self))
 
     # ----- sizes -----------------------------------------------------------------------
     @property
@@ -474,6 +481,37 @@ def _plan(model: Model):
                 straight.append(StraightSegment(t, e0.index, e1.index, pulley))
                 j += 1
     return tuple(straight), tuple(wraps)
+
+
+def _quat_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the quaternion q = (w, x, y, z), normalised (NumPy, float64)."""
+    w, x, y, z = (float(v) for v in np.asarray(q, np.float64) / np.linalg.norm(q))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _wrap_inside(model: Model) -> tuple[bool, ...]:
+    """Per wrap segment: its sidesite is on the surface's body and inside the surface (MuJoCo's
+    test in mju_wrap: the 3D distance of the sidesite from the surface's centre, in the surface
+    frame, below the radius; for a cylinder too)."""
+    out = []
+    for w in _plan(model)[1]:
+        inside = False
+        if w.sidesite >= 0 and model.site_body[w.sidesite] == model.wrap_body[w.surface]:
+            g = w.surface
+            R = _quat_mat(np.asarray(model.wrap_quat[g], np.float64))
+            rel = R.T @ (
+                np.asarray(model.site_pos[w.sidesite], np.float64)
+                - np.asarray(model.wrap_pos[g], np.float64)
+            )
+            inside = bool(np.linalg.norm(rel) < float(model.wrap_radius[g]))
+        out.append(inside)
+    return tuple(out)
 
 
 def _flatten(m: Model):

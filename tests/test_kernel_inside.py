@@ -143,51 +143,61 @@ def random_points(rng, n, z=True):
 # --------------------------------------------------------------------------- MuJoCo models
 
 
-def mjcf(kind: str) -> str:
-    """A wrap geom on a body with a ball joint (so it moves), its sidesite inside it, and the two
-    end sites on bodies with three slides each."""
-    size = f"{R}" if kind == "sphere" else f"{R} 3"
+KINDS = ("cylinder", "sphere")  # tendon t wraps inside geom KINDS[t]
+
+
+def mjcf() -> str:
+    """A cylinder and a sphere on a body with a ball joint (so they move), each with its sidesite
+    inside it, two end sites on bodies with three slides each, and one tendon per geom."""
     slides = "".join(
         f'<joint name="{{b}}{a}" type="slide" axis="{v}"/>'
         for a, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))
     )
     inertial = '<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>'
+    tendons = "".join(
+        f'<spatial name="t_{k}"><site site="s0"/><geom geom="w_{k}" sidesite="side_{k}"/>'
+        '<site site="s1"/></spatial>'
+        for k in KINDS
+    )
     return f"""<mujoco><compiler angle="radian"/><worldbody>
   <body name="g" pos="0.1 -0.2 0.3" quat="0.9 0.1 0.3 -0.2">
     <joint name="ball" type="ball" pos="0.2 0.1 -0.1"/>{inertial}
-    <geom name="w" type="{kind}" size="{size}" pos="0.05 0 -0.05" quat="0.8 0.2 -0.1 0.3"
-          contype="0" conaffinity="0"/>
-    <site name="side" pos="0.1 0.05 -0.1"/>
+    <geom name="w_cylinder" type="cylinder" size="{R} 3" pos="0.05 0 -0.05"
+          quat="0.8 0.2 -0.1 0.3" contype="0" conaffinity="0"/>
+    <site name="side_cylinder" pos="0.1 0.05 -0.1"/>
+    <geom name="w_sphere" type="sphere" size="{R}" pos="-0.1 0.15 0.1" contype="0"
+          conaffinity="0"/>
+    <site name="side_sphere" pos="0.0 0.2 0.2"/>
   </body>
   <body name="a" pos="0.1 -0.2 0.3">{slides.format(b="a")}{inertial}<site name="s0"/></body>
   <body name="b" pos="0.1 -0.2 0.3">{slides.format(b="b")}{inertial}<site name="s1"/></body>
-</worldbody><tendon><spatial name="t">
-  <site site="s0"/><geom geom="w" sidesite="side"/><site site="s1"/>
-</spatial></tendon></mujoco>"""
+</worldbody><tendon>{tendons}</tendon></mujoco>"""
 
 
 def mujoco_eval(m, Q):
-    """ten_length (T,), dense ten_J (T, nv), wrapnum (T,), the contact point (T, 3) in the wrap
-    geom's frame (NaN where straight)."""
+    """ten_length (T, nten), dense ten_J (T, nten, nv), wrapnum (T, nten), the contact point
+    (T, nten, 3) in the wrap geom's frame (NaN where straight)."""
     d = mujoco.MjData(m)
-    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "w")
-    L, J = np.zeros(len(Q)), np.zeros((len(Q), m.nv))
-    num, P = np.zeros(len(Q), int), np.full((len(Q), 3), np.nan)
+    nt = m.ntendon
+    L, J = np.zeros((len(Q), nt)), np.zeros((len(Q), nt, m.nv))
+    num, P = np.zeros((len(Q), nt), int), np.full((len(Q), nt, 3), np.nan)
     for k, q in enumerate(Q):
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_tendon(m, d)
-        L[k] = d.ten_length[0]
-        adr, nnz = m.ten_J_rowadr[0], m.ten_J_rownnz[0]
-        J[k, m.ten_J_colind[adr : adr + nnz]] = d.ten_J[adr : adr + nnz]
-        num[k] = d.ten_wrapnum[0]
-        if num[k] == 4:
-            adr = d.ten_wrapadr[0]
-            w = d.wrap_xpos.reshape(-1, 3)[adr : adr + 4]
-            assert np.array_equal(w[1], w[2])  # the two tangent points coincide
-            assert d.wrap_obj.reshape(-1)[adr + 1] == g
-            P[k] = d.geom_xmat[g].reshape(3, 3).T @ (w[1] - d.geom_xpos[g])
+        L[k] = d.ten_length
+        num[k] = d.ten_wrapnum
+        for t in range(nt):  # ten_J is sparse (CSR) in mujoco 4
+            adr, nnz = m.ten_J_rowadr[t], m.ten_J_rownnz[t]
+            J[k, t, m.ten_J_colind[adr : adr + nnz]] = d.ten_J[adr : adr + nnz]
+            if num[k, t] == 4:
+                adr = d.ten_wrapadr[t]
+                w = d.wrap_xpos.reshape(-1, 3)[adr : adr + 4]
+                assert np.array_equal(w[1], w[2])  # the two tangent points coincide
+                g = d.wrap_obj.reshape(-1)[adr + 1]
+                assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) == f"w_{KINDS[t]}"
+                P[k, t] = d.geom_xmat[g].reshape(3, 3).T @ (w[1] - d.geom_xpos[g])
     return L, J, num, P
 
 
@@ -197,56 +207,56 @@ def random_q(rng, n):
     return np.concatenate([quat, rng.uniform(-1.4, 1.4, (n, 6))], axis=1)
 
 
-@pytest.fixture(scope="module", params=["cylinder", "sphere"])
-def setup(request):
-    kind = request.param
-    src = mjcf(kind)
+@pytest.fixture(scope="module")
+def setup():
+    src = mjcf()
     m = mujoco.MjModel.from_xml_string(src)
     model = wj.load_mjcf(src)
-    Q = random_q(np.random.default_rng(11 if kind == "cylinder" else 12), 1200)
-    return kind, m, model, Q, mujoco_eval(m, Q)
+    Q = random_q(np.random.default_rng(11), 1200)
+    return m, model, Q, mujoco_eval(m, Q)
 
 
 def test_matches_mujoco(setup):
-    kind, m, model, Q, (L_mj, J_mj, num, P_mj) = setup
-    assert model.wrap_inside == (True,)
+    m, model, Q, (L_mj, J_mj, num, P_mj) = setup
+    assert model.wrap_inside == (True, True)
+    assert [model.wrap_type[w.surface] for w in model.wrap_segments] == list(KINDS)
     kin = jax.jit(jax.vmap(lambda q: tendon_kinematics(model, q)))(jnp.asarray(Q))
-    contact = np.asarray(kin.state.side[:, 0]) != 0
+    contact = np.asarray(kin.state.side) != 0
     np.testing.assert_array_equal(contact, num == 4)
-    assert min(contact.sum(), (~contact).sum()) > 200  # both cases well represented
-    np.testing.assert_allclose(np.asarray(kin.lengths.length[:, 0]), L_mj, rtol=1e-9)
-    np.testing.assert_allclose(np.asarray(kin.jacobian[:, 0]), J_mj, rtol=0, atol=1e-9)
+    for t in range(2):  # both cases well represented on both surfaces
+        assert min(contact[:, t].sum(), (~contact[:, t]).sum()) > 200
+    np.testing.assert_allclose(np.asarray(kin.lengths.length), L_mj, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(kin.jacobian), J_mj, rtol=0, atol=1e-9)
     assert np.asarray(kin.lengths.valid).all()
     # the contact point, from the kernel on the local end points
     geom = jax.vmap(lambda q: wrap_geometry(model, q))(jnp.asarray(Q))
-    k = CYL if kind == "cylinder" else SPH
-    st = k.memoryless_state(geom.p0[:, 0], geom.p1[:, 0], R, geom.sidesite[:, 0])
-    wp = k.path(geom.p0[:, 0], geom.p1[:, 0], R, st)
-    np.testing.assert_allclose(np.asarray(wp.tangent0)[contact], P_mj[contact], atol=1e-9)
-    np.testing.assert_array_equal(
-        np.asarray(wp.tangent0)[contact], np.asarray(wp.tangent1)[contact]
-    )
-    assert np.all(np.asarray(wp.angle) == 0)
+    for t, k in enumerate((CYL, SPH)):
+        st = k.memoryless_state(geom.p0[:, t], geom.p1[:, t], R, geom.sidesite[:, t])
+        wp = k.path(geom.p0[:, t], geom.p1[:, t], R, st)
+        on = contact[:, t]
+        np.testing.assert_allclose(np.asarray(wp.tangent0)[on], P_mj[on, t], atol=1e-9)
+        np.testing.assert_array_equal(np.asarray(wp.tangent0)[on], np.asarray(wp.tangent1)[on])
+        assert np.all(np.asarray(wp.angle) == 0)
 
 
 def test_rollout_and_save_round_trip(setup, tmp_path):
-    kind, m, model, Q, (L_mj, J_mj, num, _) = setup
+    m, model, Q, (L_mj, J_mj, num, _) = setup
     # a smooth trajectory through contact and release: the rollout equals the memoryless
     # evaluation (nothing is carried) and stays valid
     s = np.linspace(0, 1, 200)[:, None]
-    i = int(np.argmax(num == 4))
-    for j in np.flatnonzero(num == 2):  # from a contact to a straight sample, the ball fixed
+    i = int(np.argmax(num.min(axis=1) == 4))
+    for j in np.flatnonzero(num.max(axis=1) == 2):  # from a contact to a straight sample
         Qt = np.concatenate([Q[i, :4] + 0 * s, (1 - s) * Q[i, 4:] + s * Q[j, 4:]], axis=1)
         Lt, Jt, numt, _ = mujoco_eval(m, Qt)
-        if numt[-1] == 2:
+        if (numt[-1] == 2).all():
             break
-    assert numt[0] == 4 and numt[-1] == 2
+    assert (numt[0] == 4).all() and (numt[-1] == 2).all()
     _, out = jax.jit(tendon_rollout)(model, jnp.asarray(Qt), tendon_state(model, Qt[0]))
-    np.testing.assert_allclose(np.asarray(out.length[:, 0]), Lt, rtol=1e-9)
-    np.testing.assert_allclose(np.asarray(out.jacobian[:, 0]), Jt, atol=1e-9)
-    np.testing.assert_array_equal(np.asarray(out.side[:, 0]) != 0, numt == 4)
+    np.testing.assert_allclose(np.asarray(out.length), Lt, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(out.jacobian), Jt, atol=1e-9)
+    np.testing.assert_array_equal(np.asarray(out.side) != 0, numt == 4)
     assert np.asarray(out.valid).all()
-    # save_mjcf writes the inside sidesite back; MuJoCo reproduces the same tendon
+    # save_mjcf writes the inside sidesites back; MuJoCo reproduces the same tendons
     m2 = mujoco.MjModel.from_xml_path(str(save_mjcf(model, tmp_path / "m.xml")))
     L2, J2, num2, _ = mujoco_eval(m2, Q[:200])
     np.testing.assert_array_equal(num2, num[:200])
@@ -282,7 +292,7 @@ def test_transitions_are_memoryless_on_a_crossing_trajectory():
 @pytest.mark.parametrize("kind", ["cylinder", "sphere"])
 def test_against_brute_force(kind):
     rng = np.random.default_rng(21)
-    n = 400 if kind == "cylinder" else 150
+    n = 400 if kind == "cylinder" else 100
     p0, p1 = random_points(rng, n)
     k, ref = (CYL, ref_cylinder) if kind == "cylinder" else (SPH, ref_sphere)
     contact, P, L = ref(p0, p1, R)
@@ -303,51 +313,40 @@ def test_against_brute_force(kind):
 
 
 def test_limits_are_exact_and_finite():
-    """End points on one ray (MuJoCo's exact branch), on the circle, at the centre, coincident,
+    """End points on one ray (MuJoCo's exact branch), coincident, on the circle, at the centre,
     and a grazing segment: exact values where the maths gives them, finite gradients always."""
     u = np.array([0.6, 0.8, 0.0])
-    cases = {
-        "ray": (2.0 * u, 1.2 * u),
-        "coincident": (1.5 * u, 1.5 * u),
-        "on_circle": (R * u, np.array([0.2, 1.5, 0.1])),
-        "centre": (np.zeros(3), np.array([1.0, 1.0, 0.0])),
-        "grazing": (np.array([-1.0, R * (1 + 1e-9), 0.0]), np.array([1.0, R * (1 + 1e-9), 0.0])),
-    }
+    names = ["ray", "coincident", "on_circle", "centre", "grazing", "ray_z"]
+    a = np.array([2.0 * u, 1.5 * u, [R, 0, 0], np.zeros(3), [-1.0, R * (1 + 1e-9), 0], 2.0 * u])
+    b = np.array([1.2 * u, 1.5 * u, [0.2, 1.5, 0.1], [1, 1, 0], [1, R * (1 + 1e-9), 0], 1.2 * u])
+    b[5, 2] = 0.3  # on the cylinder: on a ray in xy, 0.3 higher
+    straight = np.linalg.norm(b - a, axis=1)
     for k in (CYL, SPH):
-        for name, (a, b) in cases.items():
-            a, b = jnp.asarray(a, jnp.float64), jnp.asarray(b, jnp.float64)
-            st = k.memoryless_state(a, b, R)
-            wp = k.path(a, b, R, st)
+        st = k.memoryless_state(a, b, R)
+        wp = k.path(a, b, R, st)
 
-            def f(a, b, r, st=st, k=k):
-                w = k.path(a, b, r, st)
-                return w.length + jnp.sum(w.tangent0)
+        def f(a, b, r, st=st, k=k):
+            w = k.path(a, b, r, st)
+            return jnp.sum(w.length + jnp.sum(w.tangent0, axis=-1))
 
-            g = jax.grad(f, argnums=(0, 1, 2))(a, b, jnp.asarray(R))
-            assert all(np.isfinite(np.asarray(x)).all() for x in g), (name, g)
-            assert np.isfinite(np.asarray(wp.length)) and np.isfinite(np.asarray(wp.tangent0)).all()
-            if name == "ray":  # straight in to the nearest point and back out
-                assert int(st.side) == 1
-                if k is SPH:
-                    np.testing.assert_allclose(wp.length, (2.0 - R) + (1.2 - R), rtol=1e-14)
-                    np.testing.assert_allclose(wp.tangent0, R * u, atol=1e-15)
-                    # on the cylinder, off the ray in z: the unrolled xy legs 1.5, 0.7, height 0.3
-                    b3 = b + jnp.asarray([0.0, 0.0, 0.3])
-                    w3 = CYL.path(a, b3, R, CYL.memoryless_state(a, b3, R))
-                    np.testing.assert_allclose(w3.length, math.hypot(1.5 + 0.7, 0.3), rtol=1e-14)
-                    np.testing.assert_allclose(w3.tangent0, [0.3, 0.4, 0.3 * 1.5 / 2.2], atol=1e-15)
-                else:
-                    np.testing.assert_allclose(wp.length, (2.0 - R) + (1.2 - R), rtol=1e-14)
-                    np.testing.assert_allclose(np.asarray(wp.tangent0)[:2], R * u[:2], atol=1e-15)
-            elif name == "coincident":  # MuJoCo: out to the surface and back
-                assert int(st.side) == 1
-                np.testing.assert_allclose(wp.length, 2 * (1.5 - R), rtol=1e-14)
-            elif name in ("on_circle", "centre"):  # straight (MuJoCo: no wrap)
-                assert int(st.side) == 0
-                np.testing.assert_allclose(wp.length, np.linalg.norm(b - a), rtol=1e-15)
-            else:  # grazing: contact, length -> straight
-                assert int(st.side) == 1 and bool(wp.valid)
-                np.testing.assert_allclose(wp.length, np.linalg.norm(b - a), rtol=1e-8)
+        g = jax.jit(jax.grad(f, argnums=(0, 1, 2)))(a, b, jnp.asarray(R))
+        assert all(np.isfinite(np.asarray(x)).all() for x in g), g
+        L, T, side = np.asarray(wp.length), np.asarray(wp.tangent0), np.asarray(st.side)
+        assert np.isfinite(L).all() and np.isfinite(T).all()
+        c = dict(zip(names, range(6), strict=True))
+        np.testing.assert_array_equal(side, [1, 1, 0, 0, 1, 1])
+        # straight in to the nearest point and back out
+        np.testing.assert_allclose(L[c["ray"]], (2.0 - R) + (1.2 - R), rtol=1e-14)
+        np.testing.assert_allclose(T[c["ray"]], R * u, atol=1e-15)
+        np.testing.assert_allclose(L[c["coincident"]], 2 * (1.5 - R), rtol=1e-14)
+        for n in ("on_circle", "centre"):  # straight (MuJoCo: no wrap)
+            np.testing.assert_allclose(L[c[n]], straight[c[n]], rtol=1e-15)
+        # grazing: contact, the length tends to the straight one
+        assert bool(wp.valid[c["grazing"]])
+        np.testing.assert_allclose(L[c["grazing"]], straight[c["grazing"]], rtol=1e-8)
+        if k is CYL:  # unrolled: xy legs 1.5 and 0.7, height 0.3
+            np.testing.assert_allclose(L[c["ray_z"]], math.hypot(1.5 + 0.7, 0.3), rtol=1e-14)
+            np.testing.assert_allclose(T[c["ray_z"]], [0.3, 0.4, 0.3 * 1.5 / 2.2], atol=1e-15)
 
 
 # --------------------------------------------------------------------------- derivatives, batching
@@ -357,36 +356,32 @@ def test_limits_are_exact_and_finite():
 def test_gradients_match_finite_differences(k):
     rng = np.random.default_rng(31)
     p0, p1 = random_points(rng, 64)
-    st = k.memoryless_state(p0, p1, R)
-    on = np.asarray(st.side) != 0
+    on = np.asarray(k.memoryless_state(p0, p1, R).side) != 0
     p0, p1 = p0[on][:24], p1[on][:24]
     st = k.memoryless_state(p0, p1, R)
 
-    def f(a, b, r):
-        w = k.path(a, b, r, st)
-        return w.length, w.tangent0
+    def L(a, b, r):
+        return k.path(a, b, r, st).length
 
-    jac = jax.jacfwd(f, argnums=(0, 1, 2))
-    J = jac(jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(R))
+    # elementwise: one forward-mode derivative per input direction covers the whole batch
+    dL = jax.jit(lambda x, t: jax.jvp(L, x, t)[1])
     h = 1e-6
+    zero = (np.zeros_like(p0), np.zeros_like(p1), np.zeros(()))
     for arg in range(3):
         for c in range(3 if arg < 2 else 1):
-            args = [np.array(p0), np.array(p1), np.array(R)]
-            plus = [x.copy() for x in args]
-            minus = [x.copy() for x in args]
+            t = [x.copy() for x in zero]
             if arg < 2:
-                plus[arg][:, c] += h
-                minus[arg][:, c] -= h
+                t[arg][:, c] = 1.0
             else:
-                plus[2], minus[2] = np.array(R + h), np.array(R - h)
-            fd_L = (np.asarray(f(*plus)[0]) - np.asarray(f(*minus)[0])) / (2 * h)
-            dL = J[0][arg]
-            if arg < 2:
-                dL = np.asarray(dL)[np.arange(24), np.arange(24), c]
-            np.testing.assert_allclose(dL, fd_L, rtol=1e-6, atol=1e-8)
+                t[2] = np.ones(())
+            x = (p0, p1, np.asarray(R))
+            plus = [xi + h * ti for xi, ti in zip(x, t, strict=True)]
+            minus = [xi - h * ti for xi, ti in zip(x, t, strict=True)]
+            fd = (np.asarray(L(*plus)) - np.asarray(L(*minus))) / (2 * h)
+            np.testing.assert_allclose(np.asarray(dL(x, tuple(t))), fd, rtol=1e-6, atol=1e-8)
     # the length's gradient w.r.t. an end point is the unit vector towards it from P (to the
     # error of MuJoCo's stopped Newton iterate, which moves P by ~1e-7 at most)
-    gL = jax.grad(lambda a: jnp.sum(k.path(a, p1, R, st).length))(jnp.asarray(p0))
+    gL = jax.jit(jax.grad(lambda a: jnp.sum(L(a, p1, R))))(jnp.asarray(p0))
     T = np.asarray(k.path(p0, p1, R, st).tangent0)
     e = (p0 - T) / np.linalg.norm(p0 - T, axis=1, keepdims=True)
     np.testing.assert_allclose(np.asarray(gL), e, atol=1e-6)

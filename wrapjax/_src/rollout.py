@@ -1,14 +1,16 @@
-"""Rollout: the wrap state carried along a trajectory with `jax.lax.scan`.
+"""Rollout: the wrap state carried along a trajectory.
 
-A rollout is computed in three stages, only the second of which is sequential:
+A rollout is computed in three stages:
 
 1. the geometry of every cable at every (sub-)sample, in parallel;
-2. the discrete wrap-state recurrence (`wrap_transition`), a `lax.scan` over samples on
-   gradient-free scalars;
+2. the discrete wrap-state recurrence (`wrap_transition`) on gradient-free values: evaluated
+   in parallel from candidate branches (a cumulative sum of the jumps of phi) that are checked
+   against the recurrence, with a sequential loop only from the first sample where the check
+   fails (none on well-sampled trajectories), so the states are the recurrence's exactly;
 3. the differentiable kinematics and Jacobians at every sample, in parallel, from the
    geometry and the discrete states.
 
-So reverse-mode gradients never run through the scan, and the sequential part is cheap.
+So reverse-mode gradients never run through the recurrence.
 """
 
 from __future__ import annotations

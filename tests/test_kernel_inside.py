@@ -10,6 +10,7 @@ on the sphere a 2-parameter search over the whole surface, independent of the pl
 """
 
 import math
+import os
 import types
 
 import jax
@@ -448,3 +449,64 @@ def test_vmap_equals_loop_and_float32(k):
         np.asarray(w32.tangent0)[on], np.asarray(w64.tangent0)[on], atol=2e-4
     )
     assert np.asarray(w32.valid)[on].mean() > 0.999
+
+
+# --------------------------------------------------------------------------- myo-sim arm + torso
+
+MYO_MODELS = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models")
+
+
+@pytest.mark.slow
+def test_myo_arm_inside_wrap_tendons_match_mujoco(tmp_path):
+    """The right arm on the torso (myo-sim 0.2.3, assembled as in test_tendon_analysis.py) has 14
+    tendons with inside wraps; two of them (DELT2: a sphere inside wrap and a cylinder wrap; PQ:
+    a cylinder inside wrap) in the full body tree, against MuJoCo at random joint angles. (The
+    14 tendons together take minutes to compile: not tested here.)"""
+    inc = lambda *p: f'<include file="{os.path.join(MYO_MODELS, *p)}"/>'  # noqa: E731
+    (tmp_path / "arm.xml").write_text(
+        '<mujoco model="myoarm_torso">'
+        + inc("head", "assets", "myohead_simple_assets.xml")
+        + inc("torso", "assets", "myotorso_assets.xml")
+        + inc("arm", "assets", "myoarm_r_assets.xml")
+        + f'<compiler meshdir="{MYO_MODELS}" texturedir="{MYO_MODELS}"/><worldbody>'
+        + inc("torso", "assets", "myotorso_chain.xml")
+        + inc("arm", "assets", "myoarm_r_chain.xml")
+        + "</worldbody>"
+        + inc("torso", "assets", "myotorso_tendon.xml")
+        + inc("arm", "assets", "myoarm_r_tendon.xml")
+        + "</mujoco>"
+    )
+    spec = mujoco.MjSpec.from_file(str(tmp_path / "arm.xml"))
+    keep = ("DELT2_tendon", "PQ_tendon")
+    for t in list(spec.tendons):
+        if t.name not in keep:
+            spec.delete(t)
+    m = spec.compile()
+    model = wj.load_mjcf(m)
+    assert model.tendon_names == keep
+    inside = np.asarray(model.wrap_inside)
+    kinds = [model.wrap_type[w.surface] for w in model.wrap_segments]
+    assert inside.tolist() == [False, True, True] and kinds == ["cylinder", "sphere", "cylinder"]
+    rng = np.random.default_rng(61)
+    Q = np.tile(m.qpos0, (6, 1))
+    for j in range(m.njnt):
+        if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and m.jnt_limited[j]:
+            Q[:, m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j], 6)
+    d = mujoco.MjData(m)
+    L_mj, J_mj, num = np.zeros((6, 2)), np.zeros((6, 2, m.nv)), np.zeros((6, 2), int)
+    for k, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        L_mj[k], num[k] = d.ten_length, d.ten_wrapnum
+        for t in range(2):
+            adr, nnz = m.ten_J_rowadr[t], m.ten_J_rownnz[t]
+            J_mj[k, t, m.ten_J_colind[adr : adr + nnz]] = d.ten_J[adr : adr + nnz]
+    kin = jax.jit(jax.vmap(lambda q: tendon_kinematics(model, q)))(jnp.asarray(Q))
+    np.testing.assert_allclose(np.asarray(kin.lengths.length), L_mj, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(kin.jacobian), J_mj, rtol=0, atol=1e-9)
+    # PQ has one wrap: MuJoCo's point count says whether it touches
+    np.testing.assert_array_equal(np.asarray(kin.state.side[:, 2]) != 0, num[:, 1] == 4)
+    # both inside wraps touch at some of the samples (2 and 4 of 6 with this seed)
+    assert (np.asarray(kin.state.side)[:, 1:] != 0).any(axis=0).all()

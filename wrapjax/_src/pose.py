@@ -55,7 +55,16 @@ from wrapjax._src.numerics import (
     POSE_DAMPING_MAX,
     POSE_DAMPING_MIN,
     POSE_MAX_STEP_RAD,
-    POSE_STEP_TOL_FACTOR,
+)
+from wrapjax._src.pose_inputs import (
+    SolverOptions,
+    check_lengths,
+    check_state,
+    check_type,
+    identification_statement,
+    prepare,
+    rank_distinct,
+    solver_options,
 )
 from wrapjax._src.robot import _FIELDS as _ROBOT_FIELDS
 from wrapjax._src.robot import Robot
@@ -524,48 +533,29 @@ def _estimate(
 # Input checks (before tracing)
 
 
+def _error(message: str, key: str, index: int | None) -> PoseInputError:
+    return PoseInputError(message, key=key, cable=index)
+
+
 def _check_robot(robot) -> None:
-    if not isinstance(robot, Robot):
-        raise PoseInputError(
-            f"robot: expected a wrapjax.Robot, got {type(robot).__name__}", key="robot"
-        )
+    check_type(robot, Robot, "robot", error=_error)
 
 
 def _check_lengths(lengths: Any, m: int, name: str, ndim: int) -> None:
-    shape = np.shape(lengths)
-    want = "(m,)" if ndim == 1 else "(T, m)"
-    if len(shape) != ndim or shape[-1] != m or (ndim == 2 and shape[0] < 1):
-        raise PoseInputError(
-            f"{name}: expected shape {want} with m = {m} cables, got {shape}", key=name
-        )
-    if isinstance(lengths, jax.core.Tracer):
-        return
-    arr = np.asarray(lengths, dtype=np.float64)
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        idx = np.argwhere(bad)[0]
-        where = f"cable {int(idx[-1]) + 1}" + (f", sample {int(idx[0])}" if ndim == 2 else "")
-        raise PoseInputError(f"{name}: non-finite length ({where})", key=name, cable=int(idx[-1]))
-    neg = arr <= 0
-    if neg.any():
-        idx = np.argwhere(neg)[0]
-        where = f"cable {int(idx[-1]) + 1}" + (f", sample {int(idx[0])}" if ndim == 2 else "")
-        raise PoseInputError(
-            f"{name}: lengths must be > 0, got {arr[tuple(idx)]:.6g} ({where})",
-            key=name,
-            cable=int(idx[-1]),
-        )
+    check_lengths(
+        lengths,
+        name,
+        ndim,
+        count=m,
+        symbol="m",
+        noun=" cables",
+        label=lambda i: f"cable {i + 1}",
+        error=_error,
+    )
 
 
 def _check_state(state, m: int, name: str) -> None:
-    if not isinstance(state, WrapState):
-        raise PoseInputError(
-            f"{name}: expected a wrapjax.WrapState, got {type(state).__name__}", key=name
-        )
-    for f in WrapState._fields:
-        shp = np.shape(getattr(state, f))
-        if shp != (m,):
-            raise PoseInputError(f"{name}.{f}: expected shape ({m},), got {shp}", key=name)
+    check_state(state, WrapState, "wrapjax.WrapState", WrapState._fields, m, name, error=_error)
 
 
 def _check_rotation(R: Any, name: str) -> None:
@@ -580,43 +570,12 @@ def _check_rotation(R: Any, name: str) -> None:
         raise PoseInputError(str(exc).replace(f"{name}[0]", name), key=name) from exc
 
 
-def _check_options(iterations, residual_tol, length_std) -> None:
-    if not isinstance(iterations, int) or iterations < 1:
-        raise PoseInputError(
-            f"iterations: expected an integer >= 1, got {iterations!r}", key="iterations"
-        )
-    for name, v in (("residual_tol", residual_tol), ("length_std", length_std)):
-        if v is not None and not isinstance(v, jax.core.Tracer):
-            fv = float(v)
-            if not math.isfinite(fv) or fv < 0:
-                raise PoseInputError(f"{name}: expected a finite value >= 0, got {v!r}", key=name)
-
-
-def _defaults(dtype, L, residual_tol, length_std):
-    eps = float(jnp.finfo(dtype).eps)
-    xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)
-    if residual_tol is None:
-        scale = jnp.maximum(1.0, jnp.max(jnp.abs(L)))
-        residual_tol = math.sqrt(eps) * scale
-        if length_std is not None:
-            residual_tol = residual_tol + 3.0 * length_std
-    return xtol, residual_tol
+def _options(iterations, residual_tol, length_std) -> SolverOptions:
+    return solver_options(iterations, residual_tol, length_std, error=_error)
 
 
 # --------------------------------------------------------------------------------------------
 # Public API
-
-
-def _gradient_free_state(state: WrapState, dtype) -> WrapState:
-    """The discrete wrap state as the solver carries it: fixed dtypes, no gradient."""
-    return jax.lax.stop_gradient(
-        WrapState(
-            jnp.asarray(state.lam, jnp.int32),
-            jnp.asarray(state.n, jnp.int32),
-            jnp.asarray(state.w, dtype),
-            jnp.asarray(state.ok, bool),
-        )
-    )
 
 
 def pose_from_lengths(
@@ -675,12 +634,8 @@ def pose_from_lengths(
     _check_lengths(lengths, m, "lengths", 1)
     _check_state(state, m, "state")
     _check_rotation(R_guess, "R_guess")
-    _check_options(iterations, residual_tol, length_std)
-    dtype = robot.P.dtype
-    L = jnp.asarray(lengths, dtype)
-    R0 = jnp.asarray(R_guess, dtype)
-    ref = _gradient_free_state(state, dtype)
-    xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
+    options = _options(iterations, residual_tol, length_std)
+    L, R0, ref, (xtol, rtol) = prepare(lengths, R_guess, state, robot.P.dtype, options, WrapState)
     phi_ref = cable_geometries(jax.lax.stop_gradient(robot), R0[None]).phi[0]
     est, _ = _estimate(
         robot,
@@ -756,20 +711,9 @@ def track(
     _check_lengths(L, m, "L", 2)
     _check_state(state0, m, "state0")
     _check_rotation(R0, "R0")
-    _check_options(iterations, residual_tol, length_std)
-    dtype = robot.P.dtype
-    L = jnp.asarray(L, dtype)
-    R0 = jnp.asarray(R0, dtype)
-    s0 = _gradient_free_state(state0, dtype)
+    options = _options(iterations, residual_tol, length_std)
+    L, R0, s0, (xtol, rtol_all) = prepare(L, R0, state0, robot.P.dtype, options, WrapState)
     robot_ng = jax.lax.stop_gradient(robot)
-    eps = float(jnp.finfo(dtype).eps)
-    xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)
-    if residual_tol is None:
-        rtol_all = math.sqrt(eps) * jnp.maximum(1.0, jnp.max(jnp.abs(L), axis=1))
-        if length_std is not None:
-            rtol_all = rtol_all + 3.0 * length_std
-    else:
-        rtol_all = jnp.broadcast_to(jnp.asarray(residual_tol, dtype), L.shape[:1])
 
     g0 = cable_geometries(robot_ng, R0[None])
     g0 = jax.tree_util.tree_map(lambda x: x[0], g0)
@@ -959,7 +903,7 @@ def identify_state(
     _check_robot(robot)
     m = robot.m
     _check_lengths(lengths, m, "lengths", 1)
-    _check_options(iterations, residual_tol, length_std)
+    options = _options(iterations, residual_tol, length_std)
     if not isinstance(n_max, int) or n_max < 0:
         raise PoseInputError(f"n_max: expected an integer >= 0, got {n_max!r}", key="n_max")
     if starts is None:
@@ -975,7 +919,7 @@ def identify_state(
     lams, ns = _branches(m, n_max)
     B, K = len(lams), len(starts)
     L = jnp.asarray(lengths, dtype)
-    xtol, rtol = _defaults(dtype, L, residual_tol, length_std)
+    xtol, rtol = options.tolerances(dtype, L)
     # Without its name and units (static metadata): one compilation serves every robot of
     # the same size and dtype.
     plain = _unflatten_robot((None, None), tuple(getattr(robot, f) for f in _ROBOT_FIELDS))
@@ -995,48 +939,36 @@ def identify_state(
     rtol_f = float(rtol)
     flat = jax.tree_util.tree_map(lambda x: x.reshape((B * K,) + x.shape[2:]), est)
     ok = np.all(flat.valid, axis=1) & np.isfinite(flat.residual) & stationary
-    order = np.argsort(np.where(ok, flat.residual, np.inf), kind="stable")
+
+    def same(i: int, j: int) -> bool:
+        if not (np.array_equal(flat.lam[i], flat.lam[j]) and np.array_equal(flat.n[i], flat.n[j])):
+            return False
+        return np.linalg.norm(flat.R[i] - flat.R[j]) / math.sqrt(2.0) < dedupe_rad  # ~ the angle
+
     kept: list[StateCandidate] = []
-    for idx in order:
-        if not ok[idx] or len(kept) >= max_candidates:
-            break
-        lam_i, n_i, R_i = flat.lam[idx], flat.n[idx], flat.R[idx]
-        dup = False
-        for c in kept:
-            if np.array_equal(c.lam, lam_i) and np.array_equal(c.n, n_i):
-                d = np.linalg.norm(c.R - R_i) / math.sqrt(2.0)  # ~ the angle when small
-                if d < dedupe_rad:
-                    dup = True
-                    break
-        if dup:
-            continue
+    for idx in rank_distinct(ok, flat.residual, same, max_candidates):
         res = float(flat.residual[idx])
         kept.append(
             StateCandidate(
-                lam_i.astype(int),
-                n_i.astype(int),
-                R_i.astype(np.float64),
+                flat.lam[idx].astype(int),
+                flat.n[idx].astype(int),
+                flat.R[idx].astype(np.float64),
                 res,
                 bool(res <= rtol_f),
                 float(flat.condition[idx]),
             )
         )
     nfit = sum(c.fits for c in kept)
-    if nfit == 0:
-        statement = (
-            f"no branch with n <= {n_max} reproduces the lengths (best RMS error "
-            f"{kept[0].residual:.3g})"
-            if kept
-            else "no branch gives a valid path"
-        )
-    elif nfit == 1:
-        statement = "the wrap state and the pose are identified from the lengths alone"
-    else:
-        statement = (
-            f"{nfit} candidates reproduce the lengths within {rtol_f:.3g} and cannot be told "
-            "apart from them alone; separating_motion(...) gives a small known motion whose "
-            "length changes separate them"
-        )
+    statement = identification_statement(
+        nfit,
+        kept[0].residual if kept else None,
+        rtol_f,
+        unknown="pose",
+        what=f"branch with n <= {n_max}",
+        none_valid="no branch gives a valid path",
+        advice="separating_motion(...) gives a small known motion whose length changes "
+        "separate them",
+    )
     return StateIdentification(tuple(kept), nfit, statement)
 
 

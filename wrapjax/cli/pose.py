@@ -271,29 +271,43 @@ def run(args) -> int:
             file=sys.stderr,
         )
     if not args.no_plots:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        outdir = Path(args.out_dir)
-        outdir.mkdir(parents=True, exist_ok=True)
-        fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
-        for j, name in enumerate(("yaw", "pitch", "roll")):
-            ax1.plot(sample, ang[:, j], label=name)
-        ax1.set_ylabel("angle (deg)")
-        ax1.legend(loc="best")
-        ax2.semilogy(sample, np.maximum(out.residual, 1e-300))
-        ax2.set_ylabel(f"RMS length error ({getattr(robot, 'units', None) or 'length unit'})")
-        ax2.set_xlabel("sample")
-        fig.suptitle(f"{Path(args.robot).name}: pose from {Path(args.lengths).name}")
-        fig.tight_layout()
-        target = outdir / f"{Path(args.lengths).stem}_pose.png"
-        fig.savefig(target, dpi=100)
-        plt.close(fig)
-        if not args.quiet:
-            print(f"wrote {target}", file=sys.stderr)
+        _plot(
+            args,
+            sample,
+            [(name, ang[:, j]) for j, name in enumerate(("yaw", "pitch", "roll"))],
+            "angle (deg)",
+            out.residual,
+            f"RMS length error ({getattr(robot, 'units', None) or 'length unit'})",
+            f"{Path(args.robot).name}: pose from {Path(args.lengths).name}",
+        )
     return 0
+
+
+def _plot(args, sample, curves, ylabel, residual, residual_label, title, legend_size=None) -> None:
+    """The estimates (top: `curves`, (label, values) pairs) and the RMS length error (bottom)
+    against the sample index, written to `<out-dir>/<lengths stem>_pose.png`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    outdir = Path(args.out_dir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+    for name, values in curves:
+        ax1.plot(sample, values, label=name)
+    ax1.set_ylabel(ylabel)
+    ax1.legend(loc="best", fontsize=legend_size)
+    ax2.semilogy(sample, np.maximum(residual, 1e-300))
+    ax2.set_ylabel(residual_label)
+    ax2.set_xlabel("sample")
+    fig.suptitle(title)
+    fig.tight_layout()
+    target = outdir / f"{Path(args.lengths).stem}_pose.png"
+    fig.savefig(target, dpi=100)
+    plt.close(fig)
+    if not args.quiet:
+        print(f"wrote {target}", file=sys.stderr)
 
 
 # --------------------------------------------------------------------------- MJCF models
@@ -525,28 +539,16 @@ def run_mjcf(args) -> int:
                 file=sys.stderr,
             )
     if not args.no_plots:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        outdir = Path(args.out_dir)
-        outdir.mkdir(parents=True, exist_ok=True)
-        fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
-        for n, c in zip(jnames, jcols, strict=True):
-            ax1.plot(sample, c, label=n)
-        ax1.set_ylabel("joint (deg; slides: length unit)")
-        ax1.legend(loc="best", fontsize="small")
-        ax2.semilogy(sample, np.maximum(out.residual, 1e-300))
-        ax2.set_ylabel("RMS length error")
-        ax2.set_xlabel("sample")
-        fig.suptitle(f"{Path(source).name}: joints from {Path(args.lengths).name}")
-        fig.tight_layout()
-        target = outdir / f"{Path(args.lengths).stem}_pose.png"
-        fig.savefig(target, dpi=100)
-        plt.close(fig)
-        if not args.quiet:
-            print(f"wrote {target}", file=sys.stderr)
+        _plot(
+            args,
+            sample,
+            list(zip(jnames, jcols, strict=True)),
+            "joint (deg; slides: length unit)",
+            out.residual,
+            "RMS length error",
+            f"{Path(source).name}: joints from {Path(args.lengths).name}",
+            legend_size="small",
+        )
     return 0
 
 

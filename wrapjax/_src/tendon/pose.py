@@ -47,11 +47,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from wrapjax._src.kernels.surface import WrapSegmentState
-from wrapjax._src.numerics import (
-    POSE_DAMPING_INIT,
-    POSE_DAMPING_MAX,
-    POSE_DAMPING_MIN,
-    POSE_STEP_TOL_FACTOR,
+from wrapjax._src.numerics import POSE_DAMPING_INIT, POSE_DAMPING_MAX, POSE_DAMPING_MIN
+from wrapjax._src.pose_inputs import (
+    Prepared,
+    SolverOptions,
+    check_lengths,
+    check_state,
+    check_type,
+    identification_statement,
+    prepare,
+    rank_distinct,
+    solver_options,
 )
 from wrapjax._src.tendon.paths import tendon_jacobian, tendon_lengths
 from wrapjax._src.tendon.rollout import (
@@ -283,13 +289,13 @@ def _lm_solve(model, L_meas, q0, s_held, iterations, xtol):
         scale = jnp.trace(H) / nv + tiny
         gn = jnp.linalg.solve(H + (eps * scale) * eye + jnp.diag(1.0 - free), g)
         rounding = 100.0 * eps * jnp.sum(jnp.abs(r) * jnp.abs(L_meas))
-        stationary = (jnp.linalg.norm(gn) <= xtol) | (cost <= floor)
-        stationary = stationary | (0.5 * jnp.dot(g, gn) <= rounding)
-        return stationary, H, g, scale, free, pin
+        noise = (cost <= floor) | (0.5 * jnp.dot(g, gn) <= rounding)
+        stationary = (jnp.linalg.norm(gn) <= xtol) | noise
+        return stationary, H, g, scale, free, pin, gn, noise
 
     def body(c):
         q, e, cost, mu, done, it = c
-        stationary, H, g, scale, free, _ = gn_test(q, e, cost)
+        stationary, H, g, scale, free, *_ = gn_test(q, e, cost)
         stationary = stationary | (mu >= POSE_DAMPING_MAX)
         delta = -jnp.linalg.solve(H + (mu * scale) * eye + jnp.diag(1.0 - free), g)
         dn = jnp.linalg.norm(delta)
@@ -317,7 +323,16 @@ def _lm_solve(model, L_meas, q0, s_held, iterations, xtol):
     q, e, cost, mu, done, it = jax.lax.while_loop(
         lambda c: (~c[4]) & (c[5] < iterations), body, init
     )
-    stationary, _, _, _, _, pin = gn_test(q, e, cost)
+    stationary, _, _, _, _, pin, gn, noise = gn_test(q, e, cost)
+    # Where the iteration can finish, the last (undamped) Gauss-Newton step is applied without
+    # a new evaluation, as the link robot's solver does: |gn| <= xtol (it leaves an error of
+    # order |gn|^2), or at the noise level with |gn| <= sqrt(xtol). Without it the estimate
+    # kept the remainder of the last damped step (up to xtol): central differences of the
+    # solver at h = 1e-5 were then off by ~xtol / h ~ 1e-5. Pinned dofs do not move (gn = 0
+    # there); the lengths are re-evaluated by the caller.
+    gn_norm = jnp.linalg.norm(gn)
+    finish = (cost < big) & ((gn_norm <= xtol) | (noise & (gn_norm <= jnp.sqrt(xtol))))
+    q = jnp.where(finish, _clip(model, lim, integrate_pos(model, q, -gn)), q)
     return q, e, it, done | stationary, pin
 
 
@@ -464,37 +479,30 @@ def _estimate(
 
 
 # --------------------------------------------------------------------------------------------
-# Input checks (before tracing)
+# Input checks (before tracing): the shared ones of `wrapjax._src.pose_inputs`
+
+
+def _error(message: str, key: str, index: int | None) -> TendonPoseInputError:
+    return TendonPoseInputError(message, key=key, tendon=index)
 
 
 def _check_model(model) -> None:
-    if not isinstance(model, Model):
-        raise TendonPoseInputError(
-            f"model: expected a wrapjax.Model, got {type(model).__name__}", key="model"
-        )
+    check_type(model, Model, "model", error=_error)
     if model.ntendon == 0:
         raise TendonPoseInputError("model: the model has no tendons", key="model")
 
 
 def _check_lengths(model: Model, lengths: Any, name: str, ndim: int) -> None:
-    nt = model.ntendon
-    shape = np.shape(lengths)
-    want = "(ntendon,)" if ndim == 1 else "(T, ntendon)"
-    if len(shape) != ndim or shape[-1] != nt or (ndim == 2 and shape[0] < 1):
-        raise TendonPoseInputError(
-            f"{name}: expected shape {want} with ntendon = {nt}, got {shape}", key=name
-        )
-    if isinstance(lengths, jax.core.Tracer):
-        return
-    arr = np.asarray(lengths, dtype=np.float64)
-    for bad, what in ((~np.isfinite(arr), "non-finite length"), (arr <= 0, "length <= 0")):
-        if bad.any():
-            idx = np.argwhere(bad)[0]
-            t = int(idx[-1])
-            where = model.tendon_label(t) + (f", sample {int(idx[0])}" if ndim == 2 else "")
-            raise TendonPoseInputError(
-                f"{name}: {what}: {arr[tuple(idx)]!r} ({where})", key=name, tendon=t
-            )
+    check_lengths(
+        lengths,
+        name,
+        ndim,
+        count=model.ntendon,
+        symbol="ntendon",
+        noun="",
+        label=model.tendon_label,
+        error=_error,
+    )
 
 
 def _check_q(model: Model, q: Any, name: str) -> None:
@@ -520,55 +528,24 @@ def _check_q(model: Model, q: Any, name: str) -> None:
 
 
 def _check_state(model: Model, state, name: str) -> None:
-    if not isinstance(state, TendonState | WrapSegmentState):
-        raise TendonPoseInputError(
-            f"{name}: expected a wrapjax.TendonState, got {type(state).__name__}", key=name
-        )
-    for f in TendonState._fields:
-        shp = np.shape(getattr(state, f))
-        if shp != (model.nwrap,):
-            raise TendonPoseInputError(
-                f"{name}.{f}: expected shape ({model.nwrap},) (one entry per wrap), got {shp}",
-                key=name,
-            )
-
-
-def _check_options(iterations, residual_tol, length_std) -> None:
-    if not isinstance(iterations, int) or iterations < 1:
-        raise TendonPoseInputError(
-            f"iterations: expected an integer >= 1, got {iterations!r}", key="iterations"
-        )
-    for name, v in (("residual_tol", residual_tol), ("length_std", length_std)):
-        if v is not None and not isinstance(v, jax.core.Tracer):
-            fv = float(v)
-            if not math.isfinite(fv) or fv < 0:
-                raise TendonPoseInputError(
-                    f"{name}: expected a finite value >= 0, got {v!r}", key=name
-                )
-
-
-def _tolerances(dtype, L, residual_tol, length_std):
-    """(xtol, residual_tol per row of L (..., ntendon))."""
-    eps = float(jnp.finfo(dtype).eps)
-    xtol = POSE_STEP_TOL_FACTOR * math.sqrt(eps)
-    if residual_tol is None:
-        rtol = math.sqrt(eps) * jnp.maximum(1.0, jnp.max(jnp.abs(L), axis=-1))
-        if length_std is not None:
-            rtol = rtol + 3.0 * length_std
-    else:
-        rtol = jnp.broadcast_to(jnp.asarray(residual_tol, dtype), L.shape[:-1])
-    return xtol, rtol
-
-
-def _gradient_free_state(state, dtype) -> WrapSegmentState:
-    return jax.lax.stop_gradient(
-        WrapSegmentState(
-            jnp.asarray(state.side, jnp.int32),
-            jnp.asarray(state.turns, jnp.int32),
-            jnp.asarray(state.angle, dtype),
-            jnp.asarray(state.ok, bool),
-        )
+    check_state(
+        state,
+        (TendonState, WrapSegmentState),
+        "wrapjax.TendonState",
+        TendonState._fields,
+        model.nwrap,
+        name,
+        error=_error,
+        per=" (one entry per wrap)",
     )
+
+
+def _options(iterations, residual_tol, length_std) -> SolverOptions:
+    return solver_options(iterations, residual_tol, length_std, error=_error)
+
+
+def _prepare(lengths, q, state, model: Model, options: SolverOptions) -> Prepared:
+    return prepare(lengths, q, state, model.body_pos.dtype, options, WrapSegmentState)
 
 
 # --------------------------------------------------------------------------------------------
@@ -623,12 +600,8 @@ def tendon_pose_from_lengths(
     _check_lengths(model, lengths, "lengths", 1)
     _check_state(model, state, "state")
     _check_q(model, q_guess, "q_guess")
-    _check_options(iterations, residual_tol, length_std)
-    dtype = model.body_pos.dtype
-    L = jnp.asarray(lengths, dtype)
-    q0 = jnp.asarray(q_guess, dtype)
-    ref = _gradient_free_state(state, dtype)
-    xtol, rtol = _tolerances(dtype, L, residual_tol, length_std)
+    options = _options(iterations, residual_tol, length_std)
+    L, q0, ref, (xtol, rtol) = _prepare(lengths, q_guess, state, model, options)
     q_start = _clip(jax.lax.stop_gradient(model), _limits(model), q0)
     est, _ = _estimate(
         model,
@@ -684,12 +657,8 @@ def tendon_track(
     _check_lengths(model, L, "L", 2)
     _check_state(model, state0, "state0")
     _check_q(model, q0, "q0")
-    _check_options(iterations, residual_tol, length_std)
-    dtype = model.body_pos.dtype
-    L = jnp.asarray(L, dtype)
-    q0 = jnp.asarray(q0, dtype)
-    s0 = _gradient_free_state(state0, dtype)
-    xtol, rtol_all = _tolerances(dtype, L, residual_tol, length_std)
+    options = _options(iterations, residual_tol, length_std)
+    L, q0, s0, (xtol, rtol_all) = _prepare(L, q0, state0, model, options)
     model_ng = jax.lax.stop_gradient(model)
     lim = _limits(model)
 
@@ -879,7 +848,7 @@ def identify_tendon_state(
     """
     _check_model(model)
     _check_lengths(model, lengths, "lengths", 1)
-    _check_options(iterations, residual_tol, length_std)
+    options = _options(iterations, residual_tol, length_std)
     if not isinstance(max_turns, int) or max_turns < 0:
         raise TendonPoseInputError(
             f"max_turns: expected an integer >= 0, got {max_turns!r}", key="max_turns"
@@ -922,7 +891,7 @@ def identify_tendon_state(
     enum[enum_idx] = True
     dtype = model.body_pos.dtype
     L = jnp.asarray(lengths, dtype)
-    xtol, rtol = _tolerances(dtype, L, residual_tol, length_std)
+    xtol, rtol = options.tolerances(dtype, L)
     est, stationary, same = _identify_batch(
         jax.lax.stop_gradient(model),
         L,
@@ -940,46 +909,41 @@ def identify_tendon_state(
     stationary = np.asarray(stationary).reshape(B * K)
     same = np.asarray(same).reshape(B * K)
     ok = np.all(flat.valid, axis=1) & np.isfinite(flat.residual) & stationary & same
-    order = np.argsort(np.where(ok, flat.residual, np.inf), kind="stable")
     rtol_f = float(rtol)
+
+    def same(i: int, j: int) -> bool:
+        return (
+            np.array_equal(flat.side[i], flat.side[j])
+            and np.array_equal(flat.turns[i], flat.turns[j])
+            and np.max(np.abs(flat.q[i] - flat.q[j])) < dedupe
+        )
+
     kept: list[TendonStateCandidate] = []
-    for idx in order:
-        if not ok[idx] or len(kept) >= max_candidates:
-            break
-        side_i, turns_i, q_i = flat.side[idx], flat.turns[idx], flat.q[idx]
-        if any(
-            np.array_equal(c.state.side, side_i)
-            and np.array_equal(c.state.turns, turns_i)
-            and np.max(np.abs(c.q - q_i)) < dedupe
-            for c in kept
-        ):
-            continue
+    for idx in rank_distinct(ok, flat.residual, same, max_candidates):
         res = float(flat.residual[idx])
         st = TendonState(
-            side_i.astype(np.int32),
-            turns_i.astype(np.int32),
+            flat.side[idx].astype(np.int32),
+            flat.turns[idx].astype(np.int32),
             flat.angle[idx].astype(np.float64),
             np.ones(nw, bool),
         )
         kept.append(
             TendonStateCandidate(
-                st, q_i.astype(np.float64), res, bool(res <= rtol_f), float(flat.condition[idx])
+                st,
+                flat.q[idx].astype(np.float64),
+                res,
+                bool(res <= rtol_f),
+                float(flat.condition[idx]),
             )
         )
     nfit = sum(c.fits for c in kept)
-    if nfit == 0:
-        statement = (
-            f"no enumerated wrap state reproduces the lengths (best RMS error "
-            f"{kept[0].residual:.3g})"
-            if kept
-            else "no enumerated wrap state gives a valid path"
-        )
-    elif nfit == 1:
-        statement = "the wrap state and the configuration are identified from the lengths alone"
-    else:
-        statement = (
-            f"{nfit} candidates reproduce the lengths within {rtol_f:.3g} and cannot be told "
-            "apart from them alone; track each over the next samples (a known motion) to "
-            "separate them"
-        )
+    statement = identification_statement(
+        nfit,
+        kept[0].residual if kept else None,
+        rtol_f,
+        unknown="configuration",
+        what="enumerated wrap state",
+        none_valid="no enumerated wrap state gives a valid path",
+        advice="track each over the next samples (a known motion) to separate them",
+    )
     return TendonStateIdentification(tuple(kept), nfit, statement, count)

@@ -211,6 +211,19 @@ def _before_first(flags: jax.Array) -> jax.Array:
     return iota < _first_true(flags)[None]
 
 
+@jax.custom_batching.custom_vmap
+def _batch_min(t: jax.Array) -> jax.Array:
+    """`t` itself; under `vmap`, its minimum over the batch (unbatched), so that a loop
+    started there runs once for the whole batch with an unbatched index."""
+    return t
+
+
+@_batch_min.def_vmap
+def _batch_min_rule(axis_size, in_batched, t):
+    del axis_size
+    return (jnp.min(t, axis=0) if in_batched[0] else t), False
+
+
 def _step_states(lam_prev, w_prev, phi, beta, phi_free, outside, max_step_rad):
     """One step of the recurrence (elementwise): (lam int32, w, n int32, ambiguous); where
     the base point is inside the cylinder the state is held."""
@@ -260,7 +273,11 @@ def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_st
     passed = outside & (lam_f == mode) & (~wrapped_prev | (k_true == lam_prev * K))
     # The first failing sample (T when none): its state is the step from the (right)
     # candidate before it, the samples after it are recomputed in sequence.
-    t0 = jnp.min(_first_true(~passed))
+    # The first failing sample of the trajectory (T when none), then of the whole batch under
+    # vmap (`_batch_min`: the loop index stays unbatched, each step reads and writes one row
+    # of samples as in a scan). From there every step is recomputed in sequence: exact for
+    # all trajectories, as a step from an exact state reproduces the candidate that passed.
+    t_start = _batch_min(jnp.min(_first_true(~passed)))
     lam = lam_f.astype(jnp.int32)
     n = n_f.astype(jnp.int32)
 
@@ -268,20 +285,22 @@ def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_st
         return c[0] < T
 
     def body(c):
-        t, lam_a, w_a, n_a, amb_a = c
-        tp = jnp.maximum(t - 1, 0)
-        first = t == 0
-        lp = jnp.where(first, state0.lam, jax.lax.dynamic_index_in_dim(lam_a, tp, 0, False))
-        wp = jnp.where(first, w0, jax.lax.dynamic_index_in_dim(w_a, tp, 0, False))
+        # The previous state is carried (not read back from the arrays, which would make XLA
+        # copy them at every step to order the read before the write).
+        t, lp, wp, lam_a, w_a, n_a, amb_a = c
         xs = [jax.lax.dynamic_index_in_dim(v, t, 0, False) for v in (phi, beta, phi_free, outside)]
         new = _step_states(lp, wp, *xs, max_step_rad)
         arrs = [
             jax.lax.dynamic_update_index_in_dim(a, v, t, 0)
             for a, v in zip((lam_a, w_a, n_a, amb_a), new, strict=True)
         ]
-        return (t + 1, *arrs)
+        return (t + 1, new[0], new[1], *arrs)
 
-    _, lam, w, n, amb = jax.lax.while_loop(cond, body, (t0 + 1, lam, w, n, amb))
+    tp = jnp.maximum(t_start - 1, 0)
+    first = t_start == 0
+    lp = jnp.where(first, state0.lam, jax.lax.dynamic_index_in_dim(lam, tp, 0, False))
+    wp = jnp.where(first, w0, jax.lax.dynamic_index_in_dim(w, tp, 0, False))
+    _, _, _, lam, w, n, amb = jax.lax.while_loop(cond, body, (t_start, lp, wp, lam, w, n, amb))
     return lam, w, n, amb
 
 

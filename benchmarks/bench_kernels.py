@@ -127,12 +127,98 @@ def agreement(a, b) -> float:
     return max(float(np.max(np.abs(np.asarray(x) - np.asarray(y)))) for x, y in pairs)
 
 
+def tendon_rows(
+    models: list[str], baseline: dict, rounds: int, poses: int, dtypes=("float32", "float64")
+) -> list[dict]:
+    """The end-to-end case of bench_tendons.py (jit(vmap(`tendon_kinematics`)): the memoryless
+    state, lengths and ten_J over `poses` random poses) with the baseline kernels and with the
+    current ones, in ONE process (the kernels are swapped in `SURFACE_KERNELS` while tracing),
+    rounds interleaved; float32 and float64."""
+    import jax
+    import jax.numpy as jnp
+
+    sys.path.insert(0, str(HERE))
+    import bench_tendons as bt
+
+    from wrapjax._src.kernels import surface
+    from wrapjax._src.tendon import paths
+    from wrapjax._src.tendon.paths import tendon_kinematics
+    from wrapjax.cli.tendons import load_model
+
+    # the tables that the tendon evaluation looks the kernels up in (paths.py may hold a copy)
+    tables = [surface.SURFACE_KERNELS] + [
+        t for t in (getattr(paths, "_KERNELS", None),) if isinstance(t, dict)
+    ]
+    current = {k: surface.SURFACE_KERNELS[k] for k in baseline}
+    rows = []
+    for name in models:
+        path = bt.myo_path(name)
+        import mujoco
+
+        Q = bt.random_poses(mujoco.MjModel.from_xml_path(str(path)), poses)
+        for dname in dtypes:
+            dt = {"float32": jnp.float32, "float64": jnp.float64}[dname]
+            model = load_model(path, float32=dt == jnp.float32)
+            q = jnp.asarray(Q, dt)
+            cases = {}
+            for impl, mods in (("baseline", baseline), ("current", current)):
+                for t in tables:
+                    t.update(mods)
+
+                def one(model, q):
+                    k = tendon_kinematics(model, q)
+                    return k.lengths.length, k.jacobian
+
+                t0 = time.perf_counter()
+                comp = jax.jit(jax.vmap(one, in_axes=(None, 0))).lower(model, q).compile()
+                cases[impl] = (comp, time.perf_counter() - t0)
+            for t in tables:
+                t.update(current)
+            best = {k: [float("inf"), float("inf")] for k in cases}
+            for _ in range(rounds):
+                for k, (comp, _) in cases.items():
+                    w, c = run_case(comp, (model, q))
+                    best[k] = [min(best[k][0], w), min(best[k][1], c)]
+            outs = {k: comp(model, q) for k, (comp, _) in cases.items()}
+            diff = max(
+                float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+                for a, b in zip(outs["baseline"], outs["current"], strict=True)
+            )
+            if diff == 0.0:
+                print(f"warning: {name} {dname}: baseline and current outputs are identical; "
+                      "were the kernels swapped?", file=sys.stderr)  # fmt: skip
+            for k in cases:
+                row = {
+                    "model": name,
+                    "dtype": dname,
+                    "impl": k,
+                    "best_ms": 1e3 * best[k][0],
+                    "cpu_ms": 1e3 * best[k][1],
+                    "poses_per_s": poses / best[k][0],
+                    "compile_s": cases[k][1],
+                }
+                if k == "baseline":
+                    row["speedup_current"] = best[k][0] / best["current"][0]
+                    row["cpu_speedup_current"] = best[k][1] / best["current"][1]
+                    row["max_abs_diff_vs_current"] = diff
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=100_000)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--baseline", default=None, help="git revision of the kernels to compare")
     ap.add_argument("--dtypes", default="float32,float64")
+    ap.add_argument(
+        "--tendons",
+        default="",
+        help="also the end-to-end tendon case of bench_tendons.py for these myo-sim models "
+        "(e.g. finger,elbow), baseline vs current kernels in one process (needs --baseline)",
+    )
+    ap.add_argument("--kernels", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--smoke", action="store_true", help="1000 poses, 2 rounds, temporary out")
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
@@ -152,7 +238,7 @@ def main(argv=None) -> int:
         impls = {"baseline": load_baseline(a.baseline), **impls}
     load0 = os.getloadavg()
     rows = []
-    for dname in a.dtypes.split(","):
+    for dname in a.dtypes.split(",") if a.kernels else []:
         for kind, has_side, g in GROUPS:
             args = inputs(kind, has_side, a.poses, g, np.dtype(dname))
             cases = {}
@@ -185,6 +271,11 @@ def main(argv=None) -> int:
                     row["cpu_speedup_current"] = best_cpu[k] / best_cpu["current"]
                 rows.append(row)
                 print(json.dumps(row), flush=True)
+    trows = []
+    if a.tendons and a.baseline:
+        trows = tendon_rows(
+            a.tendons.split(","), impls["baseline"], a.rounds, a.poses, a.dtypes.split(",")
+        )
     load1 = os.getloadavg()
     meta = {
         "command": "python benchmarks/bench_kernels.py " + " ".join(argv or sys.argv[1:]),
@@ -196,7 +287,9 @@ def main(argv=None) -> int:
         "load_start": load0,
         "load_end": load1,
     }
-    (out / "kernels.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    (out / "kernels.json").write_text(
+        json.dumps({"meta": meta, "rows": rows, "tendon_rows": trows}, indent=1)
+    )
     lines = [
         "# wrap kernels alone (memoryless state + path), batch poses x group",
         "",
@@ -217,6 +310,25 @@ def main(argv=None) -> int:
             f"| {r['us_per_call_pose']:.4f} | {r['cpu_us_per_call_pose']:.4f} | {r['fusions']} "
             f"| {r['compile_s']:.2f} | {sp} | {spc} | {df} |"
         )
+    if trows:
+        lines += [
+            "",
+            "End to end (bench_tendons.py's wrapjax case, baseline vs current kernels, one "
+            "process):",
+            "",
+            "| model | dtype | impl | best (ms) | CPU (ms) | poses/s | compile (s) "
+            "| speedup of current (wall) | (CPU) | max abs diff |",
+            "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        for r in trows:
+            sp = f"{r['speedup_current']:.2f}" if "speedup_current" in r else ""
+            spc = f"{r['cpu_speedup_current']:.2f}" if "cpu_speedup_current" in r else ""
+            df = f"{r['max_abs_diff_vs_current']:.1e}" if "max_abs_diff_vs_current" in r else ""
+            lines.append(
+                f"| {r['model']} | {r['dtype']} | {r['impl']} | {r['best_ms']:.1f} "
+                f"| {r['cpu_ms']:.1f} | {r['poses_per_s']:.3g} | {r['compile_s']:.2f} | {sp} "
+                f"| {spc} | {df} |"
+            )
     (out / "kernels.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'kernels.md'}")
     return 0

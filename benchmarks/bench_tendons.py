@@ -45,12 +45,27 @@ MODELS = {
     "finger": ("legacy", "finger", "myofinger_v0.xml"),
 }
 TARGETS = {"vs_mujoco_2t": 3.0, "vs_mjx": 10.0}
+# myolegs (80 tendons, 28 dofs) is assembled from myo-sim's include fragments (no stand-alone
+# file); MuJoCo C and wrapjax only (no MJX row).
+ASSEMBLED = {"legs": ("myolegs_assets.xml", "myolegs_chain.xml", "myolegs_tendon.xml")}
+# lax.map chunk of the chunked wrapjax case (intermediates of a chunk stay in cache).
+CHUNK = 512
 
 
-def myo_path(name: str) -> Path:
+def myo_path(name: str, tmp: Path | None = None) -> Path:
     import myo_sim
 
-    return Path(myo_sim.__file__).resolve().parent / "models" / Path(*MODELS[name])
+    root = Path(myo_sim.__file__).resolve().parent / "models"
+    if name not in ASSEMBLED:
+        return root / Path(*MODELS[name])
+    assets, chain, tendon = (root / "leg" / "assets" / f for f in ASSEMBLED[name])
+    out = Path(tmp or tempfile.mkdtemp(prefix="wrapjax_bench_")) / f"myo{name}.xml"
+    out.write_text(
+        f'<mujoco model="myo{name}"><include file="{assets}"/>'
+        f'<compiler meshdir="{root}" texturedir="{root}"/><worldbody><include file="{chain}"/>'
+        f'</worldbody><include file="{tendon}"/></mujoco>'
+    )
+    return out
 
 
 def random_poses(m, n: int, seed: int = 0) -> np.ndarray:
@@ -185,8 +200,9 @@ def mjx_python(arg: str | None) -> tuple[str | None, str | None]:
 # --------------------------------------------------------------------------- cases
 
 
-def wrapjax_case(model_path: Path, Q: np.ndarray, dtype):
-    """(compiled fn, args, compile_s): lengths and dL/dqvel at every pose, memoryless state."""
+def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, chunk: int = 0):
+    """(compiled fn, args, compile_s): lengths and dL/dqvel at every pose, memoryless state
+    (jit(vmap) over the poses, or with `chunk` a lax.map over chunks of that many poses)."""
     import jax
     import jax.numpy as jnp
 
@@ -200,11 +216,27 @@ def wrapjax_case(model_path: Path, Q: np.ndarray, dtype):
         k = tendon_kinematics(model, q)
         return k.lengths.length, k.jacobian
 
-    f = jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    if chunk:
+        f = jax.jit(lambda model, q: jax.lax.map(lambda x: one(model, x), q, batch_size=chunk))
+    else:
+        f = jax.jit(jax.vmap(one, in_axes=(None, 0)))
     q = jnp.asarray(Q, dtype)
     t0 = time.perf_counter()
     compiled = f.lower(model, q).compile()
     return compiled, (model, q), time.perf_counter() - t0
+
+
+def state_compile_s(model_path: Path) -> float:
+    """Seconds to lower and compile jit(tendon_state)(model, q) (float64, one configuration)."""
+    import jax
+
+    import wrapjax as wj
+    from wrapjax.cli.tendons import load_model
+
+    model = load_model(model_path, float32=False)
+    t0 = time.perf_counter()
+    jax.jit(wj.tendon_state).lower(model, model.qpos0).compile()
+    return time.perf_counter() - t0
 
 
 class LoopPeer:
@@ -274,13 +306,15 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     import jax.numpy as jnp
     import mujoco
 
-    path = myo_path(name)
+    path = myo_path(name, tmp)
     m = mujoco.MjModel.from_xml_path(str(path))
     Q = random_poses(m, n)
     cases: dict[str, object] = {}
     compile_s: dict[str, float] = {}
-    for dt, key in ((jnp.float32, "wrapjax_f32"), (jnp.float64, "wrapjax_f64")):
-        fn, args, tc = wrapjax_case(path, Q, dt)
+    state_s = state_compile_s(path)
+    for dt, key, chunk in ((jnp.float32, "wrapjax_f32", 0), (jnp.float64, "wrapjax_f64", 0),
+                           (jnp.float32, "wrapjax_f32_map", CHUNK)):  # fmt: skip
+        fn, args, tc = wrapjax_case(path, Q, dt, chunk)
         cases[key] = lambda fn=fn, args=args: jax.block_until_ready(fn(*args))
         compile_s[key] = tc
     peers = {
@@ -290,7 +324,9 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
         "mujoco_loop_2t": LoopPeer(m, Q, 2),
     }
     mjx_client, skipped = None, {}
-    if mjx_py is not None:
+    if name in ASSEMBLED:
+        skipped["mjx"] = "not run for the assembled models (MuJoCo C and wrapjax only)"
+    elif mjx_py is not None:
         try:
             mjx_client = MjxClient(mjx_py, path, Q, tmp)
             compile_s["mjx"] = mjx_client.info["compile_s"]
@@ -298,7 +334,7 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
             skipped["mjx"] = f"{type(exc).__name__}: {exc}"
     else:
         skipped["mjx"] = mjx_why
-    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32",
+    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_map",
              "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
     order = list(dict.fromkeys(k for k in order if k in cases or k in peers or k == "mjx"))
     times: dict[str, list[float]] = {k: [] for k in order}
@@ -322,7 +358,7 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     L_mj, J_mj = outs["mujoco_loop_1t"]
     J_mj = _dense_ten_J(m, J_mj)
     agree = {}
-    for k in ("wrapjax_f32", "wrapjax_f64"):
+    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_map"):
         L, J = (np.asarray(v, np.float64) for v in outs[k])
         agree[k] = {"max_abs_length": float(np.abs(L - L_mj).max()),
                     "max_abs_jacobian": float(np.abs(J - J_mj).max())}  # fmt: skip
@@ -355,11 +391,15 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
         "wrapjax_f64_vs_best_mujoco_2t": by["wrapjax_f64"]["poses_per_s"]
         / max(by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")),
     }  # fmt: skip
+    ratios["wrapjax_f32_map_vs_mujoco_batch_2t"] = (
+        by["wrapjax_f32_map"]["poses_per_s"] / by["mujoco_batch_2t"]["poses_per_s"]
+    )
     if "mjx" in by:
         ratios["wrapjax_f32_vs_mjx"] = f32 / by["mjx"]["poses_per_s"]
         ratios["wrapjax_f64_vs_mjx"] = by["wrapjax_f64"]["poses_per_s"] / by["mjx"]["poses_per_s"]
     return {"model": name, "path": str(path), "poses": n, "ntendon": m.ntendon, "nv": m.nv,
-            "nq": m.nq, "nbody": m.nbody, "rows": rows, "ratios": ratios, "agreement": agree,
+            "nq": m.nq, "nbody": m.nbody, "compile_tendon_state_s": state_s, "rows": rows,
+            "ratios": ratios, "agreement": agree,
             "skipped": skipped, "mjx_mujoco": (mjx_client.info.get("mujoco")
                                                if mjx_client is not None else None)}  # fmt: skip
 
@@ -390,6 +430,8 @@ def write_markdown(path: Path, doc: dict) -> None:
                 f"| {x['name']} | {1e3 * x['best_s']:.1f} | {1e3 * x['median_s']:.1f} | "
                 f"{x['poses_per_s']:.3g} | {c} | {x['peak_mem_mb']:.0f} |"
             )
+        lines += ["", f"jit(tendon_state) compile (float64, one configuration): "
+                  f"{r['compile_tendon_state_s']:.2f} s"]  # fmt: skip
         lines += ["", "| ratio | value |", "| --- | ---: |"]
         lines += [f"| {k} | {v:.2f} |" for k, v in r["ratios"].items()]
         lines += ["", "Agreement with MuJoCo's mj_tendon (max abs):", ""]
@@ -408,7 +450,8 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="1000 poses, 2 rounds, elbow only")
     ap.add_argument("--poses", type=int, default=None, help="random poses (default 100000)")
     ap.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 7)")
-    ap.add_argument("--models", default=None, help="comma list of elbow, finger (default both)")
+    ap.add_argument("--models", default=None,
+                    help="comma list of elbow, finger, legs (default elbow,finger)")  # fmt: skip
     ap.add_argument("--mjx-python", default=None, help="interpreter with mujoco-mjx installed")
     ap.add_argument("--out", default=None, help="output folder (default benchmarks/results)")
     ap.add_argument("--mjx-worker", nargs=3, help=argparse.SUPPRESS)
@@ -448,7 +491,8 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             r = bench_model(name, n, rounds, mjx_py, mjx_why, rss, Path(tmp))
             doc["models"].append(r)
-            print(f"[bench_tendons] {name}: {n} poses ({time.perf_counter() - t0:.1f} s)")
+            print(f"[bench_tendons] {name}: {n} poses ({time.perf_counter() - t0:.1f} s), "
+                  f"jit(tendon_state) compile {r['compile_tendon_state_s']:.2f} s")  # fmt: skip
             for x in r["rows"]:
                 c = x["compile_s"] or 0.0
                 print(f"  {x['name']:16s} {1e3 * x['best_s']:9.2f} ms  {x['poses_per_s']:11.4g} "

@@ -32,7 +32,10 @@ from wrapjax._src.tree.kinematics import (
     frame_plan,
     m_tvec,
     mat,
+    matTvec,
+    matvec,
     moving_frames,
+    poses_and_dofs,
     quat_to_mat,
     v_cross,
     v_dot,
@@ -206,6 +209,8 @@ def _unit(d: tuple) -> tuple:
 
 def wrap_geometry(model: Model, q: jax.Array) -> WrapGeometry:
     """Local-frame endpoints and sidesites of every wrap segment at configuration q (nq,)."""
+    if _use_gather(model) and model.wrap_segments:
+        return _wrap_geometry_gathered(_Gathered(model, q))
     return _wrap_geometry(_Context(model, q))
 
 
@@ -286,6 +291,9 @@ def memoryless_state_at(model: Model, q: jax.Array) -> WrapSegmentState:
     fields, no gradient (as `memoryless_wrap_state(model, wrap_geometry(model, q))`)."""
     if not model.wrap_segments:
         return _empty_state(model.body_pos.dtype)
+    if _use_gather(model):
+        st, _ = _wrap_arrays(_Gathered(model, q), None, want_path=False)
+        return jax.lax.stop_gradient(st)
     states, _ = _wrap_segments_eval(_Context(model, q), None, want_path=False)
     st = WrapSegmentState(*[jnp.stack(list(f)) for f in zip(*states, strict=True)])
     return jax.lax.stop_gradient(st)
@@ -378,6 +386,8 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState | None, jacobi
     q = jnp.asarray(q)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
+    if _use_gather(model):
+        return _evaluate_gathered(model, q, state, jacobian)
     ctx = _Context(model, q)
     dt = model.body_pos.dtype
     nt, nv = model.ntendon, model.nv
@@ -461,3 +471,215 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState | None, jacobi
     else:
         J = jnp.zeros((nt, nv), dt)
     return TendonKinematics(tl, J, mstate)
+
+
+# --------------------------------------------------------------------------------------------
+# The gathered evaluation (large models). The per-site / per-dof Python loops above unroll
+# into the traced graph (a few scalar operations per site component and per dof of every
+# piece), which is the fastest layout for a small model under vmap but makes a large model's
+# graph (myolegs: 80 tendons) slow to compile. At or above `GATHER_MIN_PIECES` straight +
+# wrap segments the same quantities are computed on arrays: the moving frames stacked,
+# sites / surfaces / tangent points gathered with static index arrays, the pieces' Jacobian
+# columns as one (npiece, nv) array, summed per tendon by a static segment sum. Same formulas,
+# same kernels (one call per static group), the same results to rounding.
+
+GATHER_MIN_PIECES = 40
+
+
+def _use_gather(model: Model) -> bool:
+    return len(model.straight_segments) + len(model.wrap_segments) >= GATHER_MIN_PIECES
+
+
+class _Gathered:
+    """Array form of `_Context`: the world positions of every site (nsite, 3) and world frames
+    of every surface (centres (nsurf, 3), rotations (nsurf, 3, 3)) from the vectorised body
+    poses, the dofs' world axes (nv, 3) and anchors (nv, 3)."""
+
+    def __init__(self, model: Model, q: jax.Array):
+        self.model = model
+        self.plan = frame_plan(model)
+        pd = poses_and_dofs(model, q)
+        sb = np.asarray(model.site_body, dtype=np.int64)
+        wb = np.asarray(model.wrap_body, dtype=np.int64)
+        self.site_frame = np.asarray([self.plan.frame_of[b] for b in sb], np.int64)
+        self.surf_frame = np.asarray([self.plan.frame_of[b] for b in wb], np.int64)
+        self.site_w = pd.xpos[sb] + matvec(pd.xmat[sb], model.site_pos)
+        self.surf_c = pd.xpos[wb] + matvec(pd.xmat[wb], model.wrap_pos)
+        self.surf_R = _mm(pd.xmat[wb], quat_to_mat(model.wrap_quat))
+        self.dof_rot, self.dof_axis, self.dof_anchor = pd.dof_rot, pd.dof_axis, pd.dof_anchor
+
+    def sites_in_surfaces(self, s: np.ndarray, g: np.ndarray) -> jax.Array:
+        """(k, 3) local coordinates of the sites s (k,) in the surfaces g (k,)."""
+        return matTvec(self.surf_R[g], self.site_w[s] - self.surf_c[g])
+
+
+def _mm(A: jax.Array, B: jax.Array) -> jax.Array:
+    """A B for (..., 3, 3) stacks (elementwise products, as `matvec`)."""
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def _wrap_arrays(g: _Gathered, state: WrapSegmentState | None, want_path: bool = True):
+    """`_wrap_segments_eval` on arrays: the state ((nwrap,) fields, wrap order: the given one
+    or MuJoCo's memoryless choice) and the `WrapSegmentPath` ((nwrap,) / (nwrap, 3) fields, or
+    None), one kernel call per static group (`_groups`, `_KERNELS`)."""
+    model = g.model
+    ws = model.wrap_segments
+    s0 = np.asarray([w.site0 for w in ws], np.int64)
+    s1 = np.asarray([w.site1 for w in ws], np.int64)
+    sd = np.asarray([w.sidesite for w in ws], np.int64)
+    sg = np.asarray([w.surface for w in ws], np.int64)
+    st_parts, wp_parts, order = [], [], []
+    for kind, has_side, idx in _groups(model):
+        mod = _KERNELS[kind]
+        i = np.asarray(idx, np.int64)
+        p0 = g.sites_in_surfaces(s0[i], sg[i])
+        p1 = g.sites_in_surfaces(s1[i], sg[i])
+        radius = model.wrap_radius[sg[i]]
+        if state is None:
+            side = g.sites_in_surfaces(sd[i], sg[i]) if has_side else None
+            sgr = jax.lax.stop_gradient
+            st = mod.memoryless_state(
+                sgr(p0), sgr(p1), sgr(radius), None if side is None else sgr(side)
+            )
+        else:
+            st = WrapSegmentState(*[f[i] for f in state])
+        st_parts.append(WrapSegmentState(*st))
+        if want_path:
+            wp_parts.append(WrapSegmentPath(*mod.path(p0, p1, radius, st)))
+        order.append(i)
+    inv = np.argsort(np.concatenate(order))
+
+    def merge(parts):
+        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0)[inv], *parts)
+
+    if state is not None:
+        st_all = WrapSegmentState(*state)
+    else:
+        st_all = merge(st_parts)
+    return st_all, (merge(wp_parts) if want_path else None)
+
+
+def _sum_rows(x: jax.Array, ids: np.ndarray, n: int, dt) -> jax.Array:
+    """Sum of the rows of x (k, ...) per static id (k,) in [0, n): a product with a constant
+    0/1 (n, k) matrix (a vmapped segment sum is a slow scatter on CPU)."""
+    S = np.zeros((n, ids.size))
+    S[ids, np.arange(ids.size)] = 1.0
+    return jnp.tensordot(jnp.asarray(S, dt), x, axes=1, precision=jax.lax.Precision.HIGHEST)
+
+
+def _unit_rows(d: jax.Array) -> jax.Array:
+    """d / |d| per row of (k, 3) d (0 where d = 0, finite gradients)."""
+    n = safe_norm_components(d[:, 0], d[:, 1], d[:, 2])
+    nz = n > 0
+    return d * jnp.where(nz, 1.0 / jnp.where(nz, n, 1.0), 0.0)[:, None]
+
+
+def _piece_plan(model: Model, g: _Gathered):
+    """Static plan of the Jacobian's pieces (numpy): per piece its start and end point (index
+    into [sites; tangent points 0; tangent points 1]), tendon, divisor index (into [straight
+    divisors; wrap divisors]), activity (0 always, 1 when its wrap segment is straight, 2 when
+    wrapped) and wrap segment, and the masks (npiece, nv) of the dofs that move only its end
+    (+1) or only its start (-1)."""
+    ns, nsite, nw = len(model.straight_segments), model.nsite, len(model.wrap_segments)
+    dofs = g.plan.dofs
+    rows = []  # (start, fs, end, fe, tendon, div, act, wrap)
+    for k, s in enumerate(model.straight_segments):
+        rows.append((s.site0, g.site_frame[s.site0], s.site1, g.site_frame[s.site1], s.tendon,
+                     k, 0, 0))  # fmt: skip
+    for k, w in enumerate(model.wrap_segments):
+        f0, f1 = g.site_frame[w.site0], g.site_frame[w.site1]
+        fg = g.surf_frame[w.surface]
+        rows.append((w.site0, f0, w.site1, f1, w.tendon, ns + k, 1, k))
+        rows.append((w.site0, f0, nsite + k, fg, w.tendon, ns + k, 2, k))
+        rows.append((nsite + nw + k, fg, w.site1, f1, w.tendon, ns + k, 2, k))
+    rows = [r for r in rows if dofs[r[1]] != dofs[r[3]]]
+    nv = model.nv
+    sign = np.zeros((len(rows), nv))
+    for p, r in enumerate(rows):
+        for d in dofs[r[3]] - dofs[r[1]]:
+            sign[p, d] = 1.0
+        for d in dofs[r[1]] - dofs[r[3]]:
+            sign[p, d] = -1.0
+    cols = [np.asarray([r[c] for r in rows], np.int64) for c in (0, 2, 4, 5, 6, 7)]
+    return (*cols, sign)
+
+
+def _evaluate_gathered(model: Model, q: jax.Array, state, jacobian: bool) -> TendonKinematics:
+    g = _Gathered(model, q)
+    dt = model.body_pos.dtype
+    nt, nv = model.ntendon, model.nv
+    ss, ws = model.straight_segments, model.wrap_segments
+    parts_L, parts_t = [], []
+    if ss:
+        a = np.asarray([s.site0 for s in ss], np.int64)
+        b = np.asarray([s.site1 for s in ss], np.int64)
+        d = g.site_w[b] - g.site_w[a]
+        div = _divisors(model, [s.pulley for s in ss])
+        parts_L.append(safe_norm_components(d[:, 0], d[:, 1], d[:, 2]) / div)
+        parts_t.append(np.asarray([s.tendon for s in ss], np.int64))
+    valid = jnp.ones((nt,), bool)
+    if ws:
+        st, wp = _wrap_arrays(g, state)
+        divw = _divisors(model, [w.pulley for w in ws])
+        parts_L.append(wp.length / divw)
+        tw = np.asarray([w.tendon for w in ws], np.int64)
+        parts_t.append(tw)
+        valid = _sum_rows((~wp.valid).astype(dt), tw, nt, dt) == 0
+        tl_w = (wp.length, wp.angle, wp.valid)
+    else:
+        st, z = _empty_state(dt), jnp.zeros((0,), dt)
+        tl_w = (z, z, jnp.zeros((0,), bool))
+    if parts_L:
+        L = _sum_rows(jnp.concatenate(parts_L), np.concatenate(parts_t), nt, dt)
+    else:
+        L = jnp.zeros((nt,), dt)
+    tl = TendonLengths(L.astype(dt), valid, *tl_w)
+    if not jacobian:
+        return TendonKinematics(tl, None, st)
+    start, end, ten, divi, act, wk, sign = _piece_plan(model, g)
+    if not (nt and nv and start.size):
+        return TendonKinematics(tl, jnp.zeros((nt, nv), dt), st)
+    pts = [g.site_w]
+    if ws:
+        sg = np.asarray([w.surface for w in ws], np.int64)
+        c, R = g.surf_c[sg], g.surf_R[sg]
+        pts += [c + matvec(R, wp.tangent0), c + matvec(R, wp.tangent1)]
+    pts = jnp.concatenate(pts)
+    xs, xe = pts[start], pts[end]
+    u = _unit_rows(xe - xs)
+    # u . J_d(x): rotation dof d: u . (a_d x (x - c_d)) = (x - c_d) . (u x a_d); translation:
+    # u . a_d.
+    A, C = g.dof_axis, g.dof_anchor
+    B = jnp.cross(u[:, None, :], A[None, :, :])  # (np, nv, 3)
+    rot = jnp.asarray(g.dof_rot)[None, :]
+    lin = jnp.sum(u[:, None, :] * A[None, :, :], axis=-1)
+    sgn = jnp.asarray(sign, dt)
+    x = jnp.where(jnp.asarray(sign > 0)[:, :, None], xe[:, None, :], xs[:, None, :])
+    ang = jnp.sum((x - C[None, :, :]) * B, axis=-1)
+    col = sgn * jnp.where(rot, ang, lin)  # (np, nv)
+    divs = jnp.concatenate(
+        [_divisors(model, [s.pulley for s in ss]), _divisors(model, [w.pulley for w in ws])]
+    )
+    w = 1.0 / divs[divi]
+    if ws:
+        is_w = st.side[np.maximum(wk, 0)] != 0
+        on = jnp.where(jnp.asarray(act == 0), True, jnp.where(jnp.asarray(act == 2), is_w, ~is_w))
+    else:
+        on = jnp.ones(start.shape, bool)
+    contrib = jnp.where(on[:, None], col * w[:, None], 0.0)
+    J = _sum_rows(contrib, ten, nt, dt)
+    return TendonKinematics(tl, J.astype(dt), st)
+
+
+def _wrap_geometry_gathered(g: _Gathered) -> WrapGeometry:
+    model = g.model
+    ws = model.wrap_segments
+    sg = np.asarray([w.surface for w in ws], np.int64)
+    s0 = np.asarray([w.site0 for w in ws], np.int64)
+    s1 = np.asarray([w.site1 for w in ws], np.int64)
+    sd = np.asarray([w.sidesite for w in ws], np.int64)
+    side = g.sites_in_surfaces(np.maximum(sd, 0), sg)
+    side = jnp.where(jnp.asarray(sd >= 0)[:, None], side, 0.0)
+    return WrapGeometry(
+        g.sites_in_surfaces(s0, sg), g.sites_in_surfaces(s1, sg), side, model.wrap_radius[sg]
+    )

@@ -28,8 +28,7 @@ from wrapjax._src.tendon.certificate import certified_ok, tendon_step_certificat
 from wrapjax._src.tendon.paths import (
     _dispatch,
     memoryless_state_at,
-    tendon_jacobian,
-    tendon_lengths,
+    tendon_kinematics,
     wrap_geometry,
 )
 from wrapjax._src.tree.model import Model
@@ -181,8 +180,8 @@ def tendon_rollout(
 
     def outputs(q, st):
         st = WrapSegmentState(*st)
-        tl = tendon_lengths(model, q, st)
-        J = tendon_jacobian(model, q, st)
+        k = tendon_kinematics(model, q, st)  # lengths and Jacobian in one pass
+        tl, J = k.lengths, k.jacobian
         ok = jnp.ones((model.ntendon,), jnp.int32)
         if model.nwrap:
             ten = jnp.asarray(np.asarray([w.tendon for w in model.wrap_segments], np.int32))

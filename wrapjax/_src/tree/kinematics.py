@@ -531,3 +531,134 @@ def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
                     axes[d + i] = tuple(F.R[r][i] for r in range(3))
         frames.append(F)
     return MovingFrames(tuple(frames), tuple(kinds), tuple(axes), tuple(anchors))
+
+
+# --------------------------------------------------------------------------------------------
+# Vectorised poses and dof axes (the gathered tendon evaluation of large models, issue 9): a
+# graph whose size does not grow with the number of bodies or joints.
+
+
+class PosesAndDofs(NamedTuple):
+    """World poses of every body and the dofs' world axes at one configuration (arrays).
+
+    Attributes:
+        xpos: (nbody, 3) body origins, world frame.
+        xmat: (nbody, 3, 3) body-to-world rotations.
+        dof_axis: (nv, 3) world unit axis of each dof (MuJoCo's qvel convention, as
+            `MovingFrames`).
+        dof_anchor: (nv, 3) a world point on each rotation dof's axis (zeros for translations).
+        dof_rot: (nv,) numpy bool, the dof is a rotation.
+    """
+
+    xpos: jax.Array
+    xmat: jax.Array
+    dof_axis: jax.Array
+    dof_anchor: jax.Array
+    dof_rot: np.ndarray
+
+
+def poses_and_dofs(model: Model, q: jax.Array) -> PosesAndDofs:
+    """`body_poses` plus the world axis and anchor of every dof at q (nq,), vectorised (the
+    same conventions as `moving_frames`: a hinge's axis and anchor in the frame reached after
+    its own rotation; a ball's three axes the columns of that frame; a free joint's world
+    linear axes, then its body frame's columns about the body origin)."""
+    q = jnp.asarray(q)
+    xpos, xquat, partial = _world_transforms_partial(model, q)
+    xmat = quat_to_mat(xquat)
+    dt = model.body_pos.dtype
+    nv, njnt = model.nv, model.njnt
+    jt = model.jnt_type
+    dadr = np.asarray(model.jnt_dofadr, dtype=np.int64)
+    jb = np.asarray(model.jnt_body, dtype=np.int64)
+    _, _, free_body, joints_of, slots, parent = _plan(model)
+    # Candidate rows (axis, anchor) per dof, gathered into dof order by one static permutation
+    # (no scatter: a vmapped scatter is slow on CPU).
+    rows_a, rows_c, where, rot = [], [], np.zeros(nv, np.int64), np.zeros(nv, bool)
+    n = 0
+    nf = np.asarray([j for j in range(njnt) if jt[j] != "free"], dtype=np.int64)
+    if nf.size:
+        # The frame at each non-free joint: parent's world pose o (offset, joints up to it).
+        slot = np.asarray([joints_of[jb[j]].index(j) for j in nf], dtype=np.int64)
+        pp, pq = partial
+        par = parent[jb[nf]]
+        fp, fq = _compose(xpos[par], xquat[par], pp[slot, jb[nf]], pq[slot, jb[nf]])
+        fR = quat_to_mat(_normalize4(fq))
+        anc = fp + matvec(fR, model.jnt_pos[nf])
+        ax = matvec(fR, model.jnt_axis[nf])
+        cols = jnp.swapaxes(fR, -1, -2).reshape(-1, 3)  # row 3 i + k: column k of frame i
+        rows_a += [ax, cols]
+        rows_c += [anc, jnp.repeat(anc, 3, axis=0)]
+        for i, j in enumerate(nf):
+            d = dadr[j]
+            if jt[j] == "ball":
+                where[d : d + 3] = n + nf.size + 3 * i + np.arange(3)
+                rot[d : d + 3] = True
+            else:
+                where[d] = n + i
+                rot[d] = jt[j] == "hinge"
+        n += 4 * nf.size
+    if free_body:
+        fb = np.asarray(free_body, dtype=np.int64)
+        rows_a += [jnp.eye(3, dtype=dt), jnp.swapaxes(xmat[fb], -1, -2).reshape(-1, 3)]
+        rows_c += [jnp.zeros((3, 3), dt), jnp.repeat(xpos[fb], 3, axis=0)]
+        for i, b in enumerate(free_body):
+            d = dadr[joints_of[b][0]]
+            where[d : d + 3] = n + np.arange(3)
+            where[d + 3 : d + 6] = n + 3 + 3 * i + np.arange(3)
+            rot[d + 3 : d + 6] = True
+    if nv:
+        axis = jnp.concatenate(rows_a)[where]
+        anchor = jnp.where(jnp.asarray(rot)[:, None], jnp.concatenate(rows_c)[where], 0.0)
+    else:
+        axis = anchor = jnp.zeros((0, 3), dt)
+    return PosesAndDofs(xpos, xmat, axis, anchor, rot)
+
+
+def _world_transforms_partial(model: Model, q: jax.Array):
+    """`_world_transforms` plus, per joint slot k, every body's local transform up to and
+    including its k-th joint: ((nslot, nbody, 3), (nslot, nbody, 4))."""
+    jt, qadr, free_body, joints_of, slots, parent = _plan(model)
+    dt = model.body_pos.dtype
+    njnt = model.njnt
+    jp = jnp.zeros((njnt + 1, 3), dt)
+    jq = jnp.zeros((njnt + 1, 4), dt).at[:, 0].set(1.0)
+    for kind in ("hinge", "slide", "ball"):
+        idx = np.asarray([j for j in range(njnt) if jt[j] == kind], dtype=np.int64)
+        if idx.size == 0:
+            continue
+        a = qadr[idx]
+        if kind == "slide":
+            jp = jp.at[idx].set(model.jnt_axis[idx] * (q[a] - model.qpos0[a])[:, None])
+            continue
+        if kind == "hinge":
+            rot = _axis_angle_quat(model.jnt_axis[idx], q[a] - model.qpos0[a])
+        else:
+            rot = _normalize4(q[a[:, None] + np.arange(4)])
+        anchor = model.jnt_pos[idx]
+        jp = jp.at[idx].set(anchor - matvec(quat_to_mat(rot), anchor))
+        jq = jq.at[idx].set(rot)
+    lp, lq = model.body_pos, model.body_quat
+    pps, pqs = [], []
+    for k in range(slots.shape[0]):
+        lp, lq = _compose(lp, lq, jp[slots[k]], jq[slots[k]])
+        pps.append(lp)
+        pqs.append(lq)
+    partial = (
+        (jnp.stack(pps), jnp.stack(pqs))
+        if pps
+        else (jnp.zeros((0, model.nbody, 3), dt), jnp.zeros((0, model.nbody, 4), dt))
+    )
+    if free_body:
+        fb = np.asarray(free_body, dtype=np.int64)
+        a = qadr[[joints_of[b][0] for b in free_body]]
+        lp = lp.at[fb].set(q[a[:, None] + np.arange(3)])
+        lq = lq.at[fb].set(_normalize4(q[a[:, None] + 3 + np.arange(4)]))
+    xpos = lp.at[0].set(0.0)
+    xquat = lq.at[0].set(jnp.asarray([1.0, 0.0, 0.0, 0.0], dt))
+    anc = parent.copy()
+    anc[0] = 0
+    while np.any(anc != 0):
+        xpos, xquat = _compose(xpos[anc], xquat[anc], xpos, xquat)
+        xquat = _normalize4(xquat)
+        anc = anc[anc]
+    return xpos, xquat, partial

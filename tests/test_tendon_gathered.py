@@ -1,0 +1,160 @@
+"""The gathered (array) tendon evaluation of large models (issue 9: compile time).
+
+At or above `GATHER_MIN_PIECES` straight + wrap segments, `tendon_kinematics`,
+`memoryless_state_at` and `wrap_geometry` run on arrays gathered with static indices (the
+vectorised body poses and dof axes of `poses_and_dofs`). References: MuJoCo's ten_length /
+ten_J (mj_tendon), xpos / xmat / xaxis / xanchor (mj_kinematics), forward-mode autodiff of the
+lengths through q (+) v, and the unrolled per-site evaluation of the small models (forced onto
+the gathered path here). The assembled myolegs model (80 tendons) takes the gathered path by
+itself and is compared with MuJoCo.
+"""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from test_tendon import mujoco_tendons
+from test_tree import TREE_XML, random_qpos
+
+import wrapjax as wj
+from tests.mjcf_models import WRAP_XML
+from wrapjax._src.kernels.surface import WrapSegmentState
+from wrapjax._src.tendon import paths
+from wrapjax._src.tree.kinematics import integrate_pos, poses_and_dofs
+
+MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models")
+MODELS = {"tree": TREE_XML, "wraps": WRAP_XML}
+N_Q = 60
+
+
+def _legs_xml(tmp) -> str:
+    """myolegs assembled from myo-sim's fragments (assets, chain, tendons)."""
+    inc = lambda *p: f'<include file="{os.path.join(MYO, "leg", "assets", *p)}"/>'  # noqa: E731
+    path = os.path.join(tmp, "myolegs.xml")
+    with open(path, "w") as f:
+        f.write(
+            '<mujoco model="myolegs">'
+            + inc("myolegs_assets.xml")
+            + f'<compiler meshdir="{MYO}" texturedir="{MYO}"/><worldbody>'
+            + inc("myolegs_chain.xml")
+            + "</worldbody>"
+            + inc("myolegs_tendon.xml")
+            + "</mujoco>"
+        )
+    return path
+
+
+def _kin_and_autodiff(model, Q):
+    def one(q):
+        k = paths.tendon_kinematics(model, q)
+
+        def lengths(v):
+            return paths.tendon_lengths(model, integrate_pos(model, q, v), k.state).length
+
+        J_ad = jax.jacfwd(lengths)(jnp.zeros((model.nv,), q.dtype))
+        return k.lengths, k.jacobian, J_ad, k.state
+
+    return jax.jit(jax.vmap(one))(jnp.asarray(Q))
+
+
+@pytest.fixture(scope="module", params=list(MODELS))
+def forced(request):
+    src = MODELS[request.param]
+    m = mujoco.MjModel.from_xml_string(src)
+    model = wj.load_mjcf(src)
+    Q = random_qpos(m, N_Q, np.random.default_rng(61))
+    unrolled = _kin_and_autodiff(model, Q)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(paths, "GATHER_MIN_PIECES", 0)
+    assert paths._use_gather(model)
+    gathered = _kin_and_autodiff(model, Q)
+    geom = jax.vmap(lambda q: paths.wrap_geometry(model, q))(jnp.asarray(Q))
+    mp.undo()
+    assert not paths._use_gather(model)
+    geom0 = jax.vmap(lambda q: paths.wrap_geometry(model, q))(jnp.asarray(Q))
+    return m, model, Q, mujoco_tendons(m, Q), unrolled, gathered, geom, geom0
+
+
+def test_gathered_matches_mujoco_and_autodiff(forced):
+    m, model, Q, (L_ref, J_ref), _, (tl, J, J_ad, _), _, _ = forced
+    np.testing.assert_allclose(tl.length, L_ref, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(J, J_ad, rtol=0, atol=1e-12)
+    assert np.abs(J_ref).max() > 0.1
+
+
+def test_gathered_equals_unrolled(forced):
+    _, model, _, _, (tl0, J0, _, st0), (tl, J, _, st), geom, geom0 = forced
+    for f in ("side", "turns", "ok"):
+        np.testing.assert_array_equal(np.asarray(getattr(st0, f)), np.asarray(getattr(st, f)))
+    np.testing.assert_allclose(st0.angle, st.angle, rtol=0, atol=1e-12)
+    assert np.any(np.asarray(st.side) != 0) and np.any(np.asarray(st.side) == 0)
+    for a, b in zip(tl0, tl, strict=True):
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(J, J0, rtol=0, atol=1e-13)
+    for a, b in zip(geom0, geom, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_poses_and_dofs_match_mujoco(name):
+    """Body poses and every joint's world axis / anchor (MuJoCo's xaxis, xanchor) at random q
+    on a model with every joint type and several joints on one body."""
+    m = mujoco.MjModel.from_xml_string(MODELS[name])
+    model = wj.load_mjcf(MODELS[name])
+    d = mujoco.MjData(m)
+    f = jax.jit(lambda q: poses_and_dofs(model, q))
+    for q in random_qpos(m, 20, np.random.default_rng(62)):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        pd = f(jnp.asarray(q))
+        np.testing.assert_allclose(pd.xpos, d.xpos, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pd.xmat, d.xmat.reshape(-1, 3, 3), rtol=0, atol=1e-12)
+        for j in range(m.njnt):
+            a, t = m.jnt_dofadr[j], int(m.jnt_type[j])
+            xm = d.xmat[m.jnt_bodyid[j]].reshape(3, 3)
+            if t == int(mujoco.mjtJoint.mjJNT_FREE):
+                np.testing.assert_allclose(pd.dof_axis[a : a + 3], np.eye(3), atol=1e-15)
+                np.testing.assert_allclose(pd.dof_axis[a + 3 : a + 6], xm.T, atol=1e-12)
+                np.testing.assert_allclose(
+                    pd.dof_anchor[a + 3], d.xpos[m.jnt_bodyid[j]], atol=1e-12
+                )
+                assert not pd.dof_rot[a : a + 3].any() and pd.dof_rot[a + 3 : a + 6].all()
+            elif t == int(mujoco.mjtJoint.mjJNT_BALL):
+                np.testing.assert_allclose(pd.dof_anchor[a], d.xanchor[j], atol=1e-12)
+                assert pd.dof_rot[a : a + 3].all()
+            else:
+                np.testing.assert_allclose(pd.dof_axis[a], d.xaxis[j], atol=1e-12)
+                if t == int(mujoco.mjtJoint.mjJNT_HINGE):
+                    assert pd.dof_rot[a]
+                    np.testing.assert_allclose(pd.dof_anchor[a], d.xanchor[j], atol=1e-12)
+                else:
+                    assert not pd.dof_rot[a]
+
+
+def test_myolegs_assembled_matches_mujoco(tmp_path):
+    """myolegs (80 tendons, 36 wraps, 28 dofs) takes the gathered path; lengths and ten_J
+    equal MuJoCo's at random poses in the joint ranges."""
+    path = _legs_xml(str(tmp_path))
+    m = mujoco.MjModel.from_xml_path(path)
+    model = wj.load_mjcf(path)
+    assert model.ntendon == 80 and paths._use_gather(model)
+    rng = np.random.default_rng(63)
+    Q = np.tile(m.qpos0, (4, 1))
+    for j in range(m.njnt):
+        if m.jnt_limited[j]:
+            Q[1:, m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j], 3)
+    L_ref, J_ref = mujoco_tendons(m, Q)
+    f = jax.jit(jax.vmap(lambda q: paths.tendon_kinematics(model, q)))
+    k = f(jnp.asarray(Q))
+    np.testing.assert_allclose(k.lengths.length, L_ref, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(k.jacobian, J_ref, rtol=0, atol=1e-9)
+    assert np.abs(J_ref).max() > 0.01
+    st = jax.jit(jax.vmap(lambda q: wj.tendon_state(model, q)))(jnp.asarray(Q))
+    np.testing.assert_array_equal(np.asarray(st.side), np.asarray(k.state.side))
+    assert np.any(np.asarray(k.state.side) != 0)
+    tl = paths.tendon_lengths(model, jnp.asarray(Q[1]), WrapSegmentState(*(x[1] for x in st)))
+    np.testing.assert_allclose(tl.length, L_ref[1], rtol=1e-9, atol=0)

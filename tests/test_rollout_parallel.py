@@ -187,3 +187,24 @@ def test_gradient_through_vmapped_rollout_matches_central_differences():
         d = jnp.zeros_like(P).at[i, k].set(eps)
         fd = (float(f(P + d)) - float(f(P - d))) / (2 * eps)
         np.testing.assert_allclose(g[i, k], fd, rtol=1e-6)
+
+
+def test_wrapped_cables_entering_the_cylinder_are_held():
+    """Spin (wrapping cables 1 and 3), then tilt the link axis onto their base points and back:
+    the first sample that fails the check is one inside the cylinder, where the state is held
+    (the candidate is not); the sequential tail must start at that sample itself."""
+    robot = wj.paper_robot()
+    s0 = wj.paper_initial_state(robot)
+    x = np.linspace(0, math.pi / 2, 25)
+    R = []
+    for spin in (2.0, -2.0, 3.0):
+        tilt = [rodrigues([0, 1, 0], v) @ rodrigues([0, 0, 1], spin) for v in x]
+        R.append(np.stack([rodrigues([0, 0, 1], t) for t in np.linspace(0, spin, 30)]
+                          + tilt + tilt[::-1]))  # fmt: skip
+    R = np.stack(R)
+    _, out = jax.jit(jax.vmap(lambda Rb: wj.rollout(robot, Rb, s0)))(jnp.asarray(R))
+    for b in range(R.shape[0]):
+        ref, outside = _np_loop(robot, R[b], s0)
+        t_in = int(np.argmax(~outside.all(axis=1)))
+        assert t_in > 0 and np.all(ref[0][t_in - 1][~outside[t_in]] != 0)  # wrapped, then inside
+        _check(jax.tree_util.tree_map(lambda v, b=b: v[b], out), ref, outside, 1e-12)

@@ -23,7 +23,21 @@ _TESTS = Path(__file__).resolve().parent.parent / "tests"
 
 
 def build_model(a: float, P: np.ndarray, rA: np.ndarray, h: np.ndarray) -> mujoco.MjModel:
-    """The compiled MjModel (exact site positions), from tests/mujoco_model.py if present."""
+    """The compiled MjModel (exact site positions), from tests/mujoco_model.py if present.
+
+    Contacts and constraints are disabled (`opt.disableflags`): the model has neither (its
+    geom has contype = conaffinity = 0), and the position stage then does only what the
+    comparison needs (kinematics, tendons and their Jacobians, the small mass matrix), so that
+    MuJoCo is not timed doing work wrapjax does not.
+    """
+    model = _build_model(a, P, rA, h)
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT) | int(
+        mujoco.mjtDisableBit.mjDSBL_CONTACT
+    )
+    return model
+
+
+def _build_model(a: float, P: np.ndarray, rA: np.ndarray, h: np.ndarray) -> mujoco.MjModel:
     try:
         if str(_TESTS) not in sys.path:
             sys.path.insert(0, str(_TESTS))

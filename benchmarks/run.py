@@ -7,7 +7,8 @@ of `wrapjax.paper_robot()` from `wrapjax.paper_initial_state()`):
 
 * wrapjax_f32 / wrapjax_f64: jit(vmap(wrapjax.rollout)) over B: lengths, Jacobians, states;
 * mujoco_c_1t / mujoco_c_2t: MuJoCo's C engine, `mujoco.batch.Batch(...).forward(mjSTAGE_POS)`
-  with 1 and 2 threads, reading ten_length and ten_J (memoryless wrap: see _mujoco_peer);
+  with 1 and 2 threads, contacts and constraints disabled (the model has none), reading
+  ten_length and ten_J (memoryless wrap: see _mujoco_peer);
 * mjx_f64: jit(vmap(mjx kinematics + com_pos + tendon)), where MJX imports;
 * numpy_f64: the vectorised NumPy implementation of _numpy_peer;
 * loss_f32/f64 and grad_f32/f64: a scalar loss over the rollout and its gradient w.r.t.

@@ -5,11 +5,16 @@ estimator is its inverse), from MuJoCo's own `mj_tendon` at the estimates, from 
 differences of the solver, from chi-square statistics of noisy solves, and from the geometry
 (a joint range that the lengths ask to leave, a joint that no tendon crosses).
 
-The solvers are jitted once per model and batch shape (module level): compilation dominates.
+The solvers are jitted once per model and batch shape (module level) and shared across the
+tests: compilation dominates the run time. Every held-state solve of the file (noise, bad
+lengths, gradients, the batch and identification comparisons) goes through one program,
+`_solve_batch`, whose forward-mode tangent enters through the lengths and the site positions
+only; the identification's own batch is captured from one `identify_tendon_state` call.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 
@@ -67,33 +72,61 @@ WRAP_POSE_XML = """
 """
 
 _track = jax.jit(tp.tendon_track)
+_track_batch = jax.jit(jax.vmap(tp.tendon_track, in_axes=(None, 0, 0, 0)))
 _rollout = jax.jit(wj.tendon_rollout)
+_covariance = jax.jit(tp._covariance)
 BATCH = 64
+# The gradient test's tolerances, from a step sweep of central differences of the solver
+# against its implicit derivative (3 elbow samples, lengths + site-position tangent; max abs
+# error, derivatives 0.04 .. 1): consistent lengths: h = 1e-3: 2.8e-6, 1e-4: 2.8e-8, 3e-5:
+# 2.5e-9, 1e-5: 4.5e-10, 1e-6: 2.7e-9 (truncation ~h^2, then rounding ~eps/h); noisy lengths
+# (residual ~1e-3: the solve stops at its tolerance, not at rounding): h = 3e-3: 2.5e-5, 1e-3:
+# 2.6e-6, 3e-4: 2.5e-7, 1e-4: 2.5e-6, 1e-5: 1.5e-7, 1e-6: 2.5e-4 (the solver's remainder,
+# ~5e-10 per solve, over 2h), Richardson of h = 3e-3, 1e-3: 1.1e-7. The exact derivative of
+# consistent lengths (NumPy): 1.6e-13. Each tolerance is ~10x the measured error.
+GRAD_EXACT_ATOL = 1e-11
+GRAD_FD_STEP = 1e-5
+GRAD_FD_ATOL = 5e-9
+GRAD_NOISY_STEP = 3e-3
+GRAD_NOISY_ATOL = 1e-6
 
 
-@jax.jit
-def _solve_batch(model, L, side, turns, angle, q_guess, length_std, dL, dmodel):
+def _site_leaf(model) -> int:
+    """Index of `site_pos` among the model's pytree leaves."""
+    return [i for i, x in enumerate(jax.tree_util.tree_leaves(model)) if x is model.site_pos][0]
+
+
+@functools.partial(jax.jit, static_argnames=("site_leaf",))
+def _solve_batch(model, L, side, turns, angle, q_guess, length_std, dL, dsite, *, site_leaf):
     """(BATCH,) held-state solves (transitions=False), one row each, and the forward-mode
-    derivative of each row's q along the tangent (dL (BATCH, ntendon), dmodel): one compiled
-    program serves every solve of this file (compilation dominates the run time)."""
+    derivative of each row's q along the tangent (dL (BATCH, ntendon) of the lengths, dsite
+    (nsite, 3) of the site positions): one compiled program serves every solve of this file
+    (compilation dominates the run time; the tangent enters through the lengths and the site
+    positions only, not through every array of the model)."""
+    leaves, treedef = jax.tree_util.tree_flatten(model)
+
+    def with_sites(site):
+        return jax.tree_util.tree_unflatten(
+            treedef, leaves[:site_leaf] + [site] + leaves[site_leaf + 1 :]
+        )
 
     def one(L_i, sd, tn, an, q_i, dL_i):
         st = wj.TendonState(sd, tn, an, jnp.ones(sd.shape, bool))
 
-        def f(L_, m_):
+        def f(L_, site_):
             return tp.tendon_pose_from_lengths(
-                m_, L_, st, q_i, transitions=False, length_std=length_std
+                with_sites(site_), L_, st, q_i, transitions=False, length_std=length_std
             )
 
-        est, dest = jax.jvp(f, (L_i, model), (dL_i, dmodel))
+        est, dest = jax.jvp(f, (L_i, leaves[site_leaf]), (dL_i, dsite))
         return est, dest.q
 
     return jax.vmap(one)(L, side, turns, angle, q_guess, dL)
 
 
-def solve_rows(model, L, states, Q_guess, length_std=1e-6, dL=None, dmodel=None):
+def solve_rows(model, L, states, Q_guess, length_std=1e-6, dL=None, dsite=None):
     """Pads the rows to BATCH (one compilation) and returns the estimates of the real rows and
-    the derivatives of q along (dL, dmodel) (zero tangents by default)."""
+    the derivatives of q along (dL, dsite) (zero tangents by default)."""
     n = len(L)
     assert n <= BATCH
 
@@ -103,8 +136,8 @@ def solve_rows(model, L, states, Q_guess, length_std=1e-6, dL=None, dmodel=None)
 
     if dL is None:
         dL = np.zeros_like(np.asarray(L))
-    if dmodel is None:
-        dmodel = jax.tree_util.tree_map(jnp.zeros_like, model)
+    if dsite is None:
+        dsite = np.zeros(model.site_pos.shape)
     est, dq = _solve_batch(
         model,
         jnp.asarray(pad(L)),
@@ -114,7 +147,8 @@ def solve_rows(model, L, states, Q_guess, length_std=1e-6, dL=None, dmodel=None)
         jnp.asarray(pad(Q_guess)),
         length_std,
         jnp.asarray(pad(dL)),
-        dmodel,
+        jnp.asarray(dsite, model.site_pos.dtype),
+        site_leaf=_site_leaf(model),
     )
     out = jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], est)
     return out, np.asarray(dq)[:n]
@@ -318,7 +352,7 @@ def test_covariance_of_a_rank_deficient_jacobian_against_numpy():
     rng = np.random.default_rng(8)
     J = rng.standard_normal((5, 4))
     J[:, 2] = 0.0  # a dof that no tendon crosses
-    cov, cond, obs = (np.asarray(v) for v in tp._covariance(jnp.asarray(J), 0.01))
+    cov, cond, obs = (np.asarray(v) for v in _covariance(jnp.asarray(J), 0.01))
     np.testing.assert_array_equal(obs, [True, True, False, True])
     keep = [0, 1, 3]
     Jk = J[:, keep]
@@ -329,58 +363,96 @@ def test_covariance_of_a_rank_deficient_jacobian_against_numpy():
     J2 = J.copy()
     J2[:, 2] = rng.standard_normal(5)
     s2 = np.linalg.svd(J2, compute_uv=False)
-    assert float(tp._covariance(jnp.asarray(J2), None)[1]) == pytest.approx(s2[0] / s2[-1])
+    assert float(_covariance(jnp.asarray(J2), None)[1]) == pytest.approx(s2[0] / s2[-1])
     assert s.size == 3
 
 
 # ------------------------------------------------------------------------------- gradients
 
 
-def _gradient_check(elbow, ps):
-    """d q / d (lengths, site positions) by the implicit function theorem (forward mode), vs
-    central differences of the solver, at the samples `ps`."""
+def test_gradients_wrt_lengths_and_model_match_exact_and_central_differences(elbow):
+    """d q / d (lengths, site positions) by the implicit function theorem (forward mode).
+
+    1. Consistent lengths, the lengths' direction: at zero residual the derivative is
+       `(J^T J)^-1 J^T dL` exactly, with J the rollout's `ten_J` at the true q (plain NumPy).
+    2. Consistent lengths, the lengths and the site positions together: central differences
+       of the solver at h = 1e-5.
+    3. Noisy lengths (RMS residual ~1e-3, where the second-order terms of the cost's Hessian
+       count: a Gauss-Newton-only derivative fails here), the same tangent: Richardson
+       extrapolation of central differences at h = 3e-3 and 1e-3.
+    Tolerances: the step sweep above `GRAD_EXACT_ATOL`.
+    """
     model, Q, s0, ro, tr = elbow
+    ps = [20, 70, 100]
     st = jax.tree_util.tree_map(lambda x: x[ps], ro)
     states = wj.TendonState(st.side, st.turns, st.angle, st.ok)
     rng = np.random.default_rng(5)
     dL = rng.standard_normal((len(ps), model.ntendon)) * 1e-2
-    leaves, treedef = jax.tree_util.tree_flatten(model)
-    tangent = [jnp.zeros_like(x) for x in leaves]
-    site_leaf = [i for i, x in enumerate(leaves) if x is model.site_pos][0]
-    tangent[site_leaf] = jnp.asarray(rng.standard_normal(model.site_pos.shape) * 1e-2)
-    dmodel = jax.tree_util.tree_unflatten(treedef, tangent)
-    _, jv = solve_rows(model, ro.length[ps], states, Q[ps], dL=dL, dmodel=dmodel)
-    # The differences are limited by the solver's stopping rule (a step below xtol = 0.01
-    # sqrt(eps) = 1.5e-10 rad ends it; differences at h = 1e-5 and 1e-6 were off by ~1e-10 rad /
-    # 2h): with h = 1e-4 that is ~1e-6 in the quotient (truncation h^2 ~ 1e-8): atol 2e-5 against
-    # derivatives of 0.04 .. 1 (a missing term or a wrong sign is off by > 1e-2).
-    h = 1e-4
-    q_pm = []
-    for sgn in (1.0, -1.0):
-        m_h = jax.tree_util.tree_map(lambda x, t, sg=sgn: x + sg * h * t, model, dmodel)
-        q_pm.append(solve_rows(m_h, ro.length[ps] + sgn * h * dL, states, Q[ps])[0].q)
-    fd = (q_pm[0] - q_pm[1]) / (2 * h)
-    assert np.abs(jv).min() > 1e-4  # not trivially zero
-    np.testing.assert_allclose(jv, fd, rtol=0, atol=2e-5)
-    # The lengths alone (model tangent zero) against differences in the lengths alone.
+    dsite = rng.standard_normal(model.site_pos.shape) * 1e-2
     _, jl = solve_rows(model, ro.length[ps], states, Q[ps], dL=dL)
-    q_l = [solve_rows(model, ro.length[ps] + sg * h * dL, states, Q[ps])[0].q for sg in (1, -1)]
-    np.testing.assert_allclose(jl, (q_l[0] - q_l[1]) / (2 * h), rtol=0, atol=2e-5)
-    assert np.abs(jl - jv).max() > 1e-4  # the model's tangent contributes
+    J = ro.jacobian[ps]
+    exact = np.stack([np.linalg.solve(j.T @ j, j.T @ d) for j, d in zip(J, dL, strict=True)])
+    assert np.abs(exact).min() > 1e-2  # not trivially zero
+    np.testing.assert_allclose(jl, exact, rtol=0, atol=GRAD_EXACT_ATOL)
+    leaves, treedef = jax.tree_util.tree_flatten(model)
+    k = _site_leaf(model)
 
+    def shifted(h):
+        moved = leaves[:k] + [model.site_pos + h * dsite] + leaves[k + 1 :]
+        return jax.tree_util.tree_unflatten(treedef, moved)
 
-def test_gradients_wrt_lengths_and_model_match_central_differences(elbow):
-    _gradient_check(elbow, [20, 70, 100])
+    def central(L, h):
+        q_p, q_m = (
+            solve_rows(shifted(sg * h), L + sg * h * dL, states, Q[ps], 1e-3)[0].q
+            for sg in (1.0, -1.0)
+        )
+        return (q_p - q_m) / (2 * h)
+
+    noisy = ro.length[ps] + 1e-3 * np.random.default_rng(9).standard_normal(dL.shape)
+    for L, what in ((ro.length[ps], "consistent"), (noisy, "noisy")):
+        est, jv = solve_rows(model, L, states, Q[ps], length_std=1e-3, dL=dL, dsite=dsite)
+        assert est.converged.all() and np.abs(jv).min() > 1e-2
+        if what == "consistent":
+            fd, atol = central(L, GRAD_FD_STEP), GRAD_FD_ATOL
+            # The site positions contribute (a missing model term would be caught).
+            assert np.abs(jv - jl).max() > 1e-3
+        else:
+            assert est.residual.min() > 3e-4
+            h = GRAD_NOISY_STEP
+            fd, atol = (9.0 * central(L, h / 3) - central(L, h)) / 8.0, GRAD_NOISY_ATOL
+        np.testing.assert_allclose(jv, fd, rtol=0, atol=atol, err_msg=what)
 
 
 # ----------------------------------------------------------------------------- identification
 
 
-def test_identify_recovers_the_true_wrap_state_elbow(elbow):
+@pytest.fixture(scope="module")
+def identified(elbow):
+    """`identify_tendon_state` at sample 70 of the elbow trajectory, with the inputs and the
+    outputs of its vmapped batch of solves (captured on the way: no second compilation).
+    The budget is `tendon_pose_from_lengths`' default, so each solve can be repeated alone."""
     model, Q, s0, ro, tr = elbow
     p = 70  # a sample where some wraps are wrapped and some straight
+    captured = {}
+    batch = tp._identify_batch
+
+    def spy(*args, **kwargs):
+        out = batch(*args, **kwargs)
+        captured.update(args=args, kwargs=kwargs, out=out)
+        return out
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(tp, "_identify_batch", spy)
+        res = tp.identify_tendon_state(
+            model, ro.length[p], starts_per_dof=2, iterations=tp.DEFAULT_ITERATIONS
+        )
+    return p, res, captured
+
+
+def test_identify_recovers_the_true_wrap_state_elbow(elbow, identified):
+    model, Q, s0, ro, tr = elbow
+    p, res, _ = identified
     assert 0 < np.count_nonzero(ro.side[p]) < model.nwrap
-    res = tp.identify_tendon_state(model, ro.length[p], starts_per_dof=2)
     assert res.combinations == 3**model.nwrap
     assert res.candidates and res.indistinguishable >= 1
     best = res.candidates[0]
@@ -401,6 +473,109 @@ def test_identify_refuses_too_many_combinations():
     assert e.value.key == "max_combinations"
     with pytest.raises(tp.TendonPoseInputError, match=r"wraps: index 11"):
         tp.identify_tendon_state(model, np.full(model.ntendon, 0.1), wraps=[0, 11])
+
+
+# ------------------------------------------------------------------------- vmap == loop
+
+
+def _assert_same(batched, looped, what, atol=1e-13):
+    """Every field equal: integers and flags exactly, floats to round-off (inf where inf)."""
+    for f in batched._fields:
+        a, b = np.asarray(getattr(batched, f)), np.asarray(getattr(looped, f))
+        if a.dtype.kind in "biu":
+            np.testing.assert_array_equal(a, b, err_msg=f"{what}: {f}")
+        else:
+            np.testing.assert_array_equal(np.isinf(a), np.isinf(b), err_msg=f"{what}: {f}")
+            fin = np.isfinite(a)
+            scale = np.maximum(1.0, np.abs(a[fin])) if f in ("condition",) else 1.0
+            np.testing.assert_allclose(
+                a[fin] / scale, b[fin] / scale, rtol=0, atol=atol, err_msg=f"{what}: {f}"
+            )
+
+
+def test_pose_batch_equals_each_row_solved_alone(elbow):
+    """A batch of distinct held-state solves (other poses, states, guesses; converging in
+    different numbers of iterations, one unreachable) equals each row solved on its own (the
+    same compiled program with the row in every slot): members that finish are frozen, the
+    tolerances are per row, nothing is reduced across the batch."""
+    model, Q, s0, ro, tr = elbow
+    rng = np.random.default_rng(11)
+    ps = np.arange(5, 120, 15)
+    n = len(ps)
+    st = jax.tree_util.tree_map(lambda x: x[ps], ro)
+    states = wj.TendonState(st.side, st.turns, st.angle, st.ok)
+    L = ro.length[ps] + 1e-4 * rng.standard_normal((n, model.ntendon))
+    L[3] *= 3.0  # unreachable
+    guess = Q[ps] + 0.05 * rng.standard_normal((n, model.nq))
+    dL = 1e-2 * rng.standard_normal((n, model.ntendon))
+    dsite = 1e-2 * rng.standard_normal(model.site_pos.shape)
+    est, dq = solve_rows(model, L, states, guess, length_std=1e-4, dL=dL, dsite=dsite)
+    assert not est.converged[3] and est.converged.sum() == n - 1
+    assert len(set(est.iterations.tolist())) > 2  # the members finish at different steps
+    for i in range(n):
+        one, dq1 = solve_rows(
+            model,
+            L[i : i + 1],
+            jax.tree_util.tree_map(lambda x, i=i: x[i : i + 1], states),
+            guess[i : i + 1],
+            length_std=1e-4,
+            dL=dL[i : i + 1],
+            dsite=dsite,
+        )
+        _assert_same(jax.tree_util.tree_map(lambda x, i=i: x[i : i + 1], est), one, f"row {i}")
+        np.testing.assert_allclose(dq[i : i + 1], dq1, rtol=0, atol=1e-12)
+
+
+def test_track_vmapped_over_trajectories_equals_the_loop(elbow):
+    """`vmap(tendon_track)` over two trajectories (other start, state and guess) equals
+    `tendon_track` run on each in a Python loop: same estimates to round-off, same flags and
+    carried states."""
+    model, Q, s0, ro, tr = elbow
+    Q2 = np.roll(Q, 37, axis=0)
+    s2 = wj.tendon_state(model, Q2[0])
+    _, ro2 = _rollout(model, jnp.asarray(Q2), s2)
+    L = np.stack([ro.length, np.asarray(ro2.length)])
+    q0 = np.stack([Q[0], Q2[0] + 0.02])
+    S = jax.tree_util.tree_map(lambda a, b: jnp.stack([jnp.asarray(a), jnp.asarray(b)]), s0, s2)
+    sT, out = _track_batch(model, jnp.asarray(L), S, jnp.asarray(q0))
+    assert np.asarray(out.converged).all()
+    for k in range(2):
+        sT_k, out_k = _track(
+            model, jnp.asarray(L[k]), jax.tree_util.tree_map(lambda x, k=k: x[k], S), q0[k]
+        )
+        _assert_same(jax.tree_util.tree_map(lambda x, k=k: x[k], out), out_k, f"trajectory {k}")
+        _assert_same(jax.tree_util.tree_map(lambda x, k=k: x[k], sT), sT_k, f"state {k}")
+    np.testing.assert_array_equal(np.asarray(out.side[0]), tr.side)
+
+
+def test_identify_batch_equals_the_solves_one_by_one(elbow, identified):
+    """The vmapped (combination x start) batch inside `identify_tendon_state` equals the same
+    held-state solves done separately by `tendon_pose_from_lengths` (each from its start, in
+    its enumerated state): the admissible entries and a random sample of the others."""
+    model, Q, s0, ro, tr = elbow
+    p, res, cap = identified
+    L, sides, turns, enum, starts = (np.asarray(a) for a in cap["args"][1:6])
+    est, stationary, _ = (jax.tree_util.tree_map(np.asarray, o) for o in cap["out"])
+    assert enum.all()  # every wrap enumerated: the state is (side, turns), mid-branch angle
+    B, K = sides.shape[0], starts.shape[0]
+    flat = jax.tree_util.tree_map(lambda x: x.reshape((B * K,) + x.shape[2:]), est)
+    stationary = stationary.reshape(B * K)
+    ok = np.flatnonzero(np.all(flat.valid, axis=1) & stationary)
+    best = ok[np.argsort(flat.residual[ok], kind="stable")[:32]]  # the fitting ones among them
+    rng = np.random.default_rng(2)
+    idx = np.concatenate([best, rng.choice(B * K, BATCH - best.size, replace=False)])
+    b, k = idx // K, idx % K
+    angle = np.where(sides[b] == 0, 0.0, 2 * np.pi * turns[b] + np.pi)
+    states = wj.TendonState(sides[b], turns[b], angle, np.ones(sides[b].shape, bool))
+    std = 1e-6
+    one, _ = solve_rows(model, np.repeat(L[None], len(idx), 0), states, starts[k], std)
+    batched = jax.tree_util.tree_map(lambda x: x[idx], flat)
+    # The batch ran without length_std: per unit variance, and its own residual tolerance.
+    rtol = np.sqrt(np.finfo(float).eps) * max(1.0, np.abs(L).max()) + 3 * std
+    conv = stationary[idx] & (batched.residual <= rtol) & np.all(batched.valid, axis=1)
+    batched = batched._replace(covariance=batched.covariance * std**2, converged=conv)
+    _assert_same(batched, one, "identify batch", atol=1e-12)
+    assert conv.sum() >= 1 and (~conv).sum() >= 1
 
 
 # ------------------------------------------------------------------------------- bad input

@@ -732,11 +732,15 @@ class TendonStateIdentification(NamedTuple):
 
 
 def _wrap_options(model: Model, max_turns: int, wraps) -> list[list[tuple[int, int]]]:
-    """Per wrap: the (side, turns) values enumerated ([] = MuJoCo's memoryless choice)."""
+    """Per wrap: the (side, turns) values enumerated ([] = MuJoCo's memoryless choice); an
+    inside wrap (`Model.wrap_inside`) is either straight (0, 0) or touching (+1, 0)."""
     out = []
     for k, w in enumerate(model.wrap_segments):
         if k not in wraps:
             out.append([])
+            continue
+        if model.wrap_inside[k]:  # inside wrapping: straight or touching (side +1), no turns
+            out.append([(0, 0), (1, 0)])
             continue
         turns = range(max_turns + 1) if model.wrap_type[w.surface] == "cylinder" else range(1)
         out.append([(0, 0)] + [(s, t) for s in (1, -1) for t in turns])

@@ -12,6 +12,8 @@ import gc
 import jax
 import pytest
 
+import wrapjax  # noqa: F401  (first: its XLA workaround flag must precede JAX's backend)
+
 jax.config.update("jax_enable_x64", True)
 
 

@@ -39,6 +39,8 @@ Layout (dependencies point one way, top to bottom):
 * `wrapjax/cli/`: the command line, one module per sub-command.
 """
 
+# First of all, before anything starts JAX: the XLA:CPU workaround flag (see xla_flags.py).
+from wrapjax._src import xla_flags as _xla_flags  # isort: skip
 from wrapjax import design as design
 from wrapjax._src.io.mjcf import load_mjcf as load_mjcf
 from wrapjax._src.io.mjcf_write import mjcf_xml as mjcf_xml
@@ -226,3 +228,5 @@ __all__ = [
     "wrench_closure",
     "wrench_feasible",
 ]
+
+_xla_flags.check()

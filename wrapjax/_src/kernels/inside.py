@@ -158,9 +158,9 @@ def inside_contact_2d(ex0, ey0, ex1, ey1, radius, tol: float | None = None) -> I
     ``numerics.INSIDE_NEWTON_TOL``, ``INSIDE_NEWTON_TOL32`` in float32); its derivative is that
     of the exact reflection point (implicit-function theorem at the iterate), which differs
     from a finite difference of the stopped iterate by the order of the iterate's own error
-    (``|dphi| ~ |F| / |F_phi|``, ``|F_phi|`` in (0, 2]). Lengths are stationary in P, so their values and derivatives are
-    second-order insensitive to it. A smaller `tol` (e.g. 1e-13 in float64) gives the
-    reflection point to rounding."""
+    (``|dphi| ~ |F| / |F_phi|``, ``|F_phi|`` in (0, 2]). Lengths are stationary in P, so
+    their values and derivatives are second-order insensitive to it. A smaller `tol` (e.g.
+    1e-13 in float64) gives the reflection point to rounding."""
     ex0, ey0, ex1, ey1, r = jnp.broadcast_arrays(
         *[jnp.asarray(v) for v in jnp.broadcast_arrays(ex0, ey0, ex1, ey1)],
         jnp.asarray(radius, jnp.result_type(ex0)),

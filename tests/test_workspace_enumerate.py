@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import wrapjax as wj
+from wrapjax._src import xla_flags
 from wrapjax._src.workspace import enumerate as en
 from wrapjax._src.workspace.evaluate import _Config
 from wrapjax.cli import main
@@ -75,7 +76,10 @@ def test_bytes_estimate_bounds_the_compiled_buffers(m, n_max):
     ma = c.memory_analysis()
     used = ma.temp_size_in_bytes + ma.output_size_in_bytes
     assert used <= chunk * plan.bytes_per_pose
-    assert used > 0.6 * chunk * plan.bytes_per_pose
+    # With YNNPACK's reduce fusions off (wrapjax's default) the m = 4 path uses 8.3-14.6 bytes a
+    # combination against the estimate's 16 (n_max = 2..0): tight to 50 % there.
+    tight = 0.5 if (m == 4 and xla_flags.active()) else 0.6
+    assert used > tight * chunk * plan.bytes_per_pose
 
 
 def test_small_budget_gives_the_same_map():

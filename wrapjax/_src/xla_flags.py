@@ -17,6 +17,8 @@ Importing this module calls `apply` (wrapjax/__init__.py imports it first of all
 Functions:
     apply(): adds the flag to ``os.environ["XLA_FLAGS"]`` where it applies (idempotent).
     check(): warns (`XlaWorkaroundWarning`) if the flag was added after the backend started.
+    active(): whether XLA compiles with the flag in this process (memory estimates use it:
+        without YNNPACK's reduce fusions XLA's buffers are smaller).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import os
 import sys
 import warnings
 
-__all__ = ["YNN_FLAG", "XlaWorkaroundWarning", "apply", "check"]
+__all__ = ["YNN_FLAG", "XlaWorkaroundWarning", "active", "apply", "check"]
 
 YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
 _OPTION = "xla_cpu_experimental_ynn_fusion_type"
@@ -74,6 +76,11 @@ def _backend_started() -> bool:
     """Whether JAX has already created a backend in this process (then XLA_FLAGS are read)."""
     xb = sys.modules.get("jax._src.xla_bridge")
     return bool(getattr(xb, "_backends", None)) if xb is not None else False
+
+
+def active() -> bool:
+    """Whether the flag is in force: in ``XLA_FLAGS`` and not added after JAX's backend started."""
+    return YNN_FLAG in os.environ.get("XLA_FLAGS", "") and not _state.get("backend_existed", False)
 
 
 def check() -> None:

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wrapjax._src import xla_flags
 from wrapjax._src.numerics import TWO_PI
 from wrapjax._src.robot import Robot
 from wrapjax._src.rollout import pose_kinematics
@@ -78,9 +79,13 @@ def bytes_per_combination(m: int, itemsize: int = 8) -> int:
     outputs) on CPU: 20.1, 16.9, 16.3 bytes for m = 4 with n_max = 0, 1, 2 (the closed-form
     closure on the broadcast (pose, K, ..., K) grid of combinations) and 2988, 3609, 4281
     bytes for m = 5, 6, 7 (interior-point LP) in float64, half in float32. The estimate,
-    itemsize x (3 for m = 4, else 90 m - 50), is 8-47 % above those.
+    itemsize x (3 for m = 4, else 90 m - 50), is 8-47 % above those. With XLA's YNNPACK reduce
+    fusions off (`xla_flags.active()`, wrapjax's default) the m = 4 path takes 14.6, 8.9, 8.3
+    bytes (n_max = 0, 1, 2; m = 5 unchanged, 2977): the m = 4 estimate is then itemsize x 2.
     """
-    return int(itemsize) * (3 if m == 4 else 90 * m - 50)
+    if m == 4:
+        return int(itemsize) * (2 if xla_flags.active() else 3)
+    return int(itemsize) * (90 * m - 50)
 
 
 class EnumeratePlan(NamedTuple):

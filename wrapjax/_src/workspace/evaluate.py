@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from wrapjax._src import xla_flags
 from wrapjax._src.robot import Robot
 from wrapjax._src.statics.interference import DEFAULT_CROSS_SAMPLES, _interference_pose
 from wrapjax._src.statics.structure import (
@@ -47,8 +48,13 @@ def interference_bytes_per_pose(m: int, itemsize: int = 8, samples: int = DEFAUL
     outputs) of the batched test on CPU: per pose, itemsize x m^2 x (147, 203, 571, 1067) for
     K = 8, 16, 64, 128 helix samples at m = 4 (the (m, m, K, 3) sample distances dominate;
     a little less per pair for larger m; float32 half of float64). The estimate,
-    itemsize x m^2 x (100 + 8 K), is 5-12 % above those.
+    itemsize x m^2 x (100 + 8 K), is 5-12 % above those. With XLA's YNNPACK reduce fusions off
+    (`xla_flags.active()`, wrapjax's default) the buffers are smaller: itemsize x m^2 x (66, 75,
+    159, 271) at m = 4 and (65, 69, 141, 237) at m = 6 for the same K; the estimate is then
+    itemsize x m^2 x (56 + 1.75 K), 3-16 % above.
     """
+    if xla_flags.active():
+        return int(itemsize) * m * m * int(56 + 1.75 * int(samples))
     return int(itemsize) * m * m * (100 + 8 * int(samples))
 
 

@@ -125,18 +125,14 @@ class CircleGeometry(NamedTuple):
 
 
 def circle_geometry(x0, y0, x1, y1, r) -> CircleGeometry:
-    """The `CircleGeometry` of two 2D points (components, any one batch shape) and radius r."""
-    rsq = r * r
-    rho0sq = x0 * x0 + y0 * y0
-    rho1sq = x1 * x1 + y1 * y1
-    outside = (rho0sq >= rsq) & (rho1sq >= rsq) & (r > 0)
-    t0 = _safe_sqrt(rho0sq - rsq)
-    t1 = _safe_sqrt(rho1sq - rsq)
+    """The `CircleGeometry` of two 2D points (components, any one batch shape) and radius r:
+    the kernels' lean `_circle` plus its three angles."""
+    g = _circle(x0, y0, x1, y1, r)
     r_s = jnp.where(r > 0, r, 1.0)
-    gamma0 = _safe_atan2(t0, r_s)
-    gamma1 = _safe_atan2(t1, r_s)
-    delta = _safe_atan2(x0 * y1 - y0 * x1, x0 * x1 + y0 * y1)
-    return CircleGeometry(rho0sq, rho1sq, t0, t1, gamma0, gamma1, delta, outside)
+    gamma0 = _safe_atan2(g.t0, r_s)
+    gamma1 = _safe_atan2(g.t1, r_s)
+    delta = _safe_atan2(g.d, g.c)
+    return CircleGeometry(g.rho0sq, g.rho1sq, g.t0, g.t1, gamma0, gamma1, delta, g.outside)
 
 
 class _Circle(NamedTuple):

@@ -7,9 +7,11 @@ Every case computes, at each of N random poses (1-dof joints uniform in their ra
 tendon's length and its Jacobian dL/dqvel (the moment arms are its negative), on MuJoCo's
 memoryless path (independent poses: no history):
 
-* wrapjax_f32 / wrapjax_f64: jit(vmap(`tendon_kinematics`: the memoryless state, the lengths and
-  the closed-form Jacobian in one pass)) over the N poses, the model's arrays in float32 /
-  float64;
+* wrapjax_f32 / wrapjax_f64: jit(`tendon_kinematics_batch`: the memoryless state, the lengths
+  and the closed-form Jacobian in one pass, evaluated chunk by chunk with the batch axis last)
+  over the N poses, the model's arrays in float32 / float64;
+* wrapjax_f32_vmap: jit(vmap(`tendon_kinematics`)), the single-configuration function vmapped
+  (what a user writes without the batch function), float32;
 * mujoco_batch_1t / mujoco_batch_2t: MuJoCo's C engine, `mujoco.batch.Batch(model, nsim=N,
   nthread=k).forward(stage=mjSTAGE_POS)` (contacts and constraints disabled so
   that the position stage does no collision work), reading ten_length and the sparse ten_J;
@@ -48,8 +50,6 @@ TARGETS = {"vs_mujoco_2t": 3.0, "vs_mjx": 10.0}
 # myolegs (80 tendons, 28 dofs) is assembled from myo-sim's include fragments (no stand-alone
 # file); MuJoCo C and wrapjax only (no MJX row).
 ASSEMBLED = {"legs": ("myolegs_assets.xml", "myolegs_chain.xml", "myolegs_tendon.xml")}
-# lax.map chunk of the chunked wrapjax case (intermediates of a chunk stay in cache).
-CHUNK = 512
 
 
 def myo_path(name: str, tmp: Path | None = None) -> Path:
@@ -200,26 +200,28 @@ def mjx_python(arg: str | None) -> tuple[str | None, str | None]:
 # --------------------------------------------------------------------------- cases
 
 
-def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, chunk: int = 0):
+def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, vmap: bool = False):
     """(compiled fn, args, compile_s): lengths and dL/dqvel at every pose, memoryless state
-    (jit(vmap) over the poses, or with `chunk` a lax.map over chunks of that many poses)."""
+    (`tendon_kinematics_batch`, or with `vmap` jit(vmap(`tendon_kinematics`)))."""
     import jax
     import jax.numpy as jnp
 
+    import wrapjax as wj
     from wrapjax._src.tendon.paths import tendon_kinematics
     from wrapjax.cli.tendons import load_model
 
     model = load_model(model_path, float32=dtype == jnp.float32)
 
-    def one(model, q):
+    def batch(model, Q):
         # MuJoCo's memoryless state, the lengths and the closed-form ten_J in one pass.
+        k = wj.tendon_kinematics_batch(model, Q)
+        return k.lengths.length, k.jacobian
+
+    def one(model, q):
         k = tendon_kinematics(model, q)
         return k.lengths.length, k.jacobian
 
-    if chunk:
-        f = jax.jit(lambda model, q: jax.lax.map(lambda x: one(model, x), q, batch_size=chunk))
-    else:
-        f = jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    f = jax.jit(jax.vmap(one, in_axes=(None, 0)) if vmap else batch)
     q = jnp.asarray(Q, dtype)
     t0 = time.perf_counter()
     compiled = f.lower(model, q).compile()
@@ -312,9 +314,9 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     cases: dict[str, object] = {}
     compile_s: dict[str, float] = {}
     state_s = state_compile_s(path)
-    for dt, key, chunk in ((jnp.float32, "wrapjax_f32", 0), (jnp.float64, "wrapjax_f64", 0),
-                           (jnp.float32, "wrapjax_f32_map", CHUNK)):  # fmt: skip
-        fn, args, tc = wrapjax_case(path, Q, dt, chunk)
+    for dt, key, vmap in ((jnp.float32, "wrapjax_f32", False), (jnp.float64, "wrapjax_f64", False),
+                          (jnp.float32, "wrapjax_f32_vmap", True)):  # fmt: skip
+        fn, args, tc = wrapjax_case(path, Q, dt, vmap)
         cases[key] = lambda fn=fn, args=args: jax.block_until_ready(fn(*args))
         compile_s[key] = tc
     peers = {
@@ -334,7 +336,7 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
             skipped["mjx"] = f"{type(exc).__name__}: {exc}"
     else:
         skipped["mjx"] = mjx_why
-    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_map",
+    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_vmap",
              "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
     order = list(dict.fromkeys(k for k in order if k in cases or k in peers or k == "mjx"))
     times: dict[str, list[float]] = {k: [] for k in order}
@@ -358,7 +360,7 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     L_mj, J_mj = outs["mujoco_loop_1t"]
     J_mj = _dense_ten_J(m, J_mj)
     agree = {}
-    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_map"):
+    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_vmap"):
         L, J = (np.asarray(v, np.float64) for v in outs[k])
         agree[k] = {"max_abs_length": float(np.abs(L - L_mj).max()),
                     "max_abs_jacobian": float(np.abs(J - J_mj).max())}  # fmt: skip
@@ -391,8 +393,8 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
         "wrapjax_f64_vs_best_mujoco_2t": by["wrapjax_f64"]["poses_per_s"]
         / max(by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")),
     }  # fmt: skip
-    ratios["wrapjax_f32_map_vs_mujoco_batch_2t"] = (
-        by["wrapjax_f32_map"]["poses_per_s"] / by["mujoco_batch_2t"]["poses_per_s"]
+    ratios["wrapjax_f32_vmap_vs_mujoco_batch_2t"] = (
+        by["wrapjax_f32_vmap"]["poses_per_s"] / by["mujoco_batch_2t"]["poses_per_s"]
     )
     if "mjx" in by:
         ratios["wrapjax_f32_vs_mjx"] = f32 / by["mjx"]["poses_per_s"]

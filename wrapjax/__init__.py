@@ -19,7 +19,9 @@ Public API (everything else lives in private modules):
   conventional, wrapping-allowed and recovered workspace.
 * `sweep_trajectory`, `load_qpos_csv`, `JointTrajectory`, `analyse_tendons`,
   `TendonAnalysis`, `tendon_state_changes`: tendon lengths and moment arms of a `Model` along
-  joint trajectories, the carried path next to MuJoCo's memoryless one.
+  joint trajectories, the carried path next to MuJoCo's memoryless one;
+  `tendon_kinematics_batch`, `TendonKinematics`, `TendonLengths`: lengths and ten_J of a
+  `Model` at a batch of independent poses (MuJoCo's memoryless choice, or given states).
 * `plot_lengths`, `plot_configuration`, `plot_workspace`, `plot_tendons`: pictures.
 * `design` (submodule): gradient-based design of anchor points with optax.
 
@@ -104,6 +106,9 @@ from wrapjax._src.tendon.certificate import TendonStepBound as TendonStepBound
 from wrapjax._src.tendon.certificate import TendonStepCertificate as TendonStepCertificate
 from wrapjax._src.tendon.certificate import tendon_step_bound as tendon_step_bound
 from wrapjax._src.tendon.certificate import tendon_step_certificate as tendon_step_certificate
+from wrapjax._src.tendon.paths import TendonKinematics as TendonKinematics
+from wrapjax._src.tendon.paths import TendonLengths as TendonLengths
+from wrapjax._src.tendon.paths import tendon_kinematics_batch as tendon_kinematics_batch
 from wrapjax._src.tendon.pose import TendonPoseEstimate as TendonPoseEstimate
 from wrapjax._src.tendon.pose import TendonPoseInputError as TendonPoseInputError
 from wrapjax._src.tendon.pose import TendonStateCandidate as TendonStateCandidate
@@ -152,6 +157,8 @@ __all__ = [
     "StateCandidate",
     "StateIdentification",
     "TendonAnalysis",
+    "TendonKinematics",
+    "TendonLengths",
     "TendonOutput",
     "TendonPoseEstimate",
     "TendonPoseInputError",
@@ -212,6 +219,7 @@ __all__ = [
     "step",
     "structure_matrix",
     "sweep_trajectory",
+    "tendon_kinematics_batch",
     "tendon_pose_from_lengths",
     "tendon_rollout",
     "tendon_state",

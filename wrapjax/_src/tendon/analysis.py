@@ -275,18 +275,13 @@ def _analyse_one(model, Q, max_step_rad):
     import jax
 
     from wrapjax._src.kernels.surface import WrapSegmentState
-    from wrapjax._src.tendon.paths import tendon_jacobian, tendon_lengths
+    from wrapjax._src.tendon.paths import tendon_kinematics_batch
     from wrapjax._src.tendon.rollout import tendon_rollout, tendon_state
 
     _, out = tendon_rollout(model, Q, tendon_state(model, Q[0]), max_step_rad=max_step_rad)
     mem = jax.vmap(lambda q: tendon_state(model, q))(Q)
-
-    def on_mem(q, s):
-        st = WrapSegmentState(*s)
-        return tendon_lengths(model, q, st).length, tendon_jacobian(model, q, st)
-
-    Lm, Jm = jax.vmap(on_mem)(Q, tuple(mem))
-    return out, mem, Lm, Jm
+    k = tendon_kinematics_batch(model, Q, WrapSegmentState(*mem))
+    return out, mem, k.lengths.length, k.jacobian
 
 
 def analyse_tendons(

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wrapjax._src.compiler import materialized
 from wrapjax._src.kernels.inside import INSIDE_KERNELS
 from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentPath, WrapSegmentState
 from wrapjax._src.numerics import safe_norm_components
@@ -52,6 +53,7 @@ __all__ = [
     "memoryless_wrap_state",
     "tendon_jacobian",
     "tendon_kinematics",
+    "tendon_kinematics_batch",
     "tendon_lengths",
     "wrap_geometry",
 ]
@@ -133,8 +135,9 @@ class _Context:
     the world position of each site, the world frame of each surface and the surface-local
     coordinates of the sites (constant where a site and its surface share a moving frame)."""
 
-    def __init__(self, model: Model, q: jax.Array):
+    def __init__(self, model: Model, q: jax.Array, batch: tuple[int, ...] = ()):
         self.model = model
+        self.batch = batch
         self.plan = frame_plan(model)
         self.mf = moving_frames(model, q)
         off_p, off_R = body_offsets(model)
@@ -232,11 +235,32 @@ def _wrap_geometry(ctx: _Context) -> WrapGeometry:
     return WrapGeometry(p0, p1, side, model.wrap_radius[surf])
 
 
-def _comp_stack(rows, dt) -> jax.Array:
-    """(g, 3) array of g component 3-tuples, stacked per component (so that the kernels'
-    component split is a slice of this stack, which XLA folds away)."""
+def _rows(xs, batch: tuple[int, ...] = (), dtype=None) -> jax.Array:
+    """jnp.stack(xs) of arrays of shape `batch` (None: a row of zeros). With a batch (the
+    batch-last evaluation) the rows are written one by one into a zero buffer (in-place
+    dynamic_update_slice): XLA:CPU then emits one contiguous, vectorised loop per row instead
+    of fusing every row's producer into one element-by-element concatenation loop."""
+    if dtype is None:
+        dtype = next(jnp.asarray(x).dtype for x in xs if x is not None)
+    if not batch:
+        return jnp.stack([jnp.zeros((), dtype) if x is None else jnp.asarray(x, dtype) for x in xs])
+    buf = jnp.zeros((len(xs), *batch), dtype)
+    for i, x in enumerate(xs):
+        if x is not None:
+            x = jnp.broadcast_to(jnp.asarray(x, dtype), batch)
+            buf = jax.lax.dynamic_update_index_in_dim(buf, x, i, 0)
+    return buf
+
+
+def _comp_stack(rows, dt, batch: tuple[int, ...] = ()) -> jax.Array:
+    """(g, *batch, 3) array of g component 3-tuples (components of shape `batch` or
+    broadcastable to it), stacked per component (so that the kernels' component split is a
+    slice of this stack, which XLA folds away)."""
     return jnp.stack(
-        [jnp.stack(jnp.broadcast_arrays(*[jnp.asarray(r[i], dt) for r in rows])) for i in range(3)],
+        [
+            jnp.stack([jnp.broadcast_to(jnp.asarray(r[i], dt), batch) for r in rows])
+            for i in range(3)
+        ],
         axis=-1,
     )
 
@@ -255,9 +279,11 @@ def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path
     for kind, has_side, idx in _groups(model):
         mod = _KERNELS[kind]
         mem = [int(k) for k in idx]
-        p0 = _comp_stack([ctx.site_in_surface(ws[k].site0, ws[k].surface) for k in mem], dt)
-        p1 = _comp_stack([ctx.site_in_surface(ws[k].site1, ws[k].surface) for k in mem], dt)
+        b = ctx.batch
+        p0 = _comp_stack([ctx.site_in_surface(ws[k].site0, ws[k].surface) for k in mem], dt, b)
+        p1 = _comp_stack([ctx.site_in_surface(ws[k].site1, ws[k].surface) for k in mem], dt, b)
         radius = jnp.stack([model.wrap_radius[ws[k].surface] for k in mem])
+        radius = radius.reshape(radius.shape + (1,) * len(b))
         if state is None:
             side = None
             if has_side:
@@ -269,6 +295,7 @@ def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path
                         for k in mem
                     ],
                     dt,
+                    b,
                 )
             st = mod.memoryless_state(
                 jax.lax.stop_gradient(p0),
@@ -277,12 +304,20 @@ def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path
                 None if side is None else jax.lax.stop_gradient(side),
             )
         else:
-            st = WrapSegmentState(*[jnp.stack([f[k] for k in mem]) for f in state])
+            st = WrapSegmentState(*[_rows([f[k] for k in mem], b) for f in state])
         wp = mod.path(p0, p1, radius, st) if want_path else None
         for j, k in enumerate(mem):
             states[k] = WrapSegmentState(*[f[j] for f in st])
             if want_path:
-                paths[k] = WrapSegmentPath(*[f[j] for f in wp])
+                # Tangent points as component tuples, each one static slice of the kernel's
+                # (g, ..., 3) output (XLA then folds the kernel's stack away).
+                paths[k] = WrapSegmentPath(
+                    wp.length[j],
+                    tuple(wp.tangent0[j, ..., i] for i in range(3)),
+                    tuple(wp.tangent1[j, ..., i] for i in range(3)),
+                    wp.angle[j],
+                    wp.valid[j],
+                )
     return states, paths
 
 
@@ -312,9 +347,9 @@ def memoryless_wrap_state(model: Model, geom: WrapGeometry) -> WrapSegmentState:
     )
 
 
-def _empty_state(dtype) -> WrapSegmentState:
-    zi = jnp.zeros((0,), jnp.int32)
-    return WrapSegmentState(zi, zi, jnp.zeros((0,), dtype), jnp.zeros((0,), bool))
+def _empty_state(dtype, batch: tuple[int, ...] = ()) -> WrapSegmentState:
+    zi = jnp.zeros((0, *batch), jnp.int32)
+    return WrapSegmentState(zi, zi, jnp.zeros((0, *batch), dtype), jnp.zeros((0, *batch), bool))
 
 
 def _dispatch(model: Model, fn, geom: WrapGeometry, empty, *extra):
@@ -380,15 +415,126 @@ def tendon_kinematics(
     return _evaluate(model, q, state, jacobian=True)
 
 
-def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState | None, jacobian: bool):
+# `tendon_kinematics_batch`: at most this many poses are evaluated together (batch axis last;
+# a chunk's intermediates then stay in cache), in `BATCH_LANES` independent chunks per step of
+# a lax.map (XLA:CPU runs independent work on separate cores; one lane leaves the second core
+# half idle). 10^5 poses, 2-core Xeon, float32: finger 1.06e6 poses/s (vmap) -> 1.28e6 (one
+# lane of 8192) -> 1.51e6 (two lanes), elbow 1.69e6 (one lane) -> 2.08e6 (two). A second lane
+# doubles the compile time, so it is used only when the batch fills both lanes.
+BATCH_CHUNK = 8192
+BATCH_LANES = 2
+
+
+def tendon_kinematics_batch(
+    model: Model,
+    Q: jax.Array,
+    state: WrapSegmentState | None = None,
+    *,
+    chunk: int = BATCH_CHUNK,
+    lanes: int = BATCH_LANES,
+) -> TendonKinematics:
+    """`tendon_kinematics` at every configuration of a batch, equal to
+    ``jax.vmap(lambda q, s: tendon_kinematics(model, q, s))(Q, state)`` (to rounding), faster.
+
+    Args:
+        model: the `Model` (not batched).
+        Q: (N, nq) configurations (independent poses: no history is carried; for trajectories
+            with wrap memory use `tendon_rollout`).
+        state: (N, nwrap) fields, the wrap states to hold fixed, or None for MuJoCo's
+            memoryless choice at each pose.
+        chunk: at most this many poses are evaluated together (a static int >= 1; memory and
+            cache use grow with it).
+        lanes: independent chunks per step (a static int >= 1; XLA runs them concurrently;
+            each adds one copy of the graph to the compile), used when N > chunk.
+
+    Returns:
+        `TendonKinematics` with a leading batch axis on every field: lengths (N, ntendon),
+        jacobian (N, ntendon, nv), state (N, nwrap).
+
+    How: the single-configuration graph is evaluated once per chunk with every scalar an
+    array of the chunk's poses (batch axis last, so that XLA's loops run over contiguous
+    poses), the outputs written row by row and materialised before the final transposes
+    (`compiler.materialized`). Models on the gathered (large-model) path are vmapped per
+    chunk. Differentiable (jvp, grad) in the model's arrays and in Q.
+    """
+    Q = jnp.asarray(Q)
+    if Q.ndim != 2 or Q.shape[1] != model.nq:
+        raise ValueError(f"Q: expected shape (N, {model.nq}), got {Q.shape}")
+    for name, v in (("chunk", chunk), ("lanes", lanes)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name}: expected an int >= 1, got {v!r}")
+    n = Q.shape[0]
+    if state is not None:
+        state = WrapSegmentState(*[jnp.asarray(f) for f in state])
+        for name, f in zip(WrapSegmentState._fields, state, strict=True):
+            if f.shape != (n, model.nwrap):
+                raise ValueError(
+                    f"state.{name}: expected shape ({n}, {model.nwrap}), got {f.shape}"
+                )
+    return _batch(model, Q, state, chunk, lanes)
+
+
+def _batch(model: Model, Q: jax.Array, state, chunk: int, lanes: int) -> TendonKinematics:
+    n = Q.shape[0]
+    if n <= chunk:
+        return _batch_chunk(model, Q, state)
+    lanes = min(lanes, -(-n // chunk))
+    steps = -(-n // (lanes * chunk))
+    c = -(-n // (lanes * steps))  # the chunk actually used: the padding stays below lanes * steps
+    pad = steps * lanes * c - n  # repeats of the last pose, dropped after
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+        return x.reshape(steps, lanes, c, *x.shape[1:])
+
+    def step(a):
+        qs, st = a
+        outs = [
+            _batch_chunk(
+                model, qs[i], None if st is None else WrapSegmentState(*[f[i] for f in st])
+            )
+            for i in range(lanes)
+        ]
+        return jax.tree_util.tree_map(lambda *ys: jnp.stack(ys), *outs)
+
+    xs = (split(Q), None if state is None else WrapSegmentState(*map(split, state)))
+    out = jax.lax.map(step, xs)
+    return jax.tree_util.tree_map(lambda y: y.reshape(steps * lanes * c, *y.shape[3:])[:n], out)
+
+
+def _batch_vmap(model: Model, Q: jax.Array, state) -> TendonKinematics:
+    if state is None:
+        return jax.vmap(lambda q: _evaluate(model, q, None, True))(Q)
+    return jax.vmap(lambda q, s: _evaluate(model, q, s, True))(Q, state)
+
+
+def _batch_chunk(model: Model, Q: jax.Array, state) -> TendonKinematics:
+    if _use_gather(model) or Q.shape[0] == 0:
+        return _batch_vmap(model, Q, state)
+    st = None if state is None else WrapSegmentState(*[f.T for f in state])
+    k = _evaluate(model, Q.T, st, True, batch=(Q.shape[0],))
+    k = materialized(k, Q[0, 0])
+    return jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), k)
+
+
+def _evaluate(
+    model: Model,
+    q: jax.Array,
+    state: WrapSegmentState | None,
+    jacobian: bool,
+    batch: tuple[int, ...] = (),
+):
+    """The tendon kinematics at q (nq,), or with `batch` at q (nq, *batch) with the batch axes
+    LAST (state fields (nwrap, *batch); outputs (..., *batch)): the same graph, each scalar of
+    the single-configuration evaluation then a `batch`-shaped array."""
     if state is not None:
         state = jax.lax.stop_gradient(WrapSegmentState(*state))
     q = jnp.asarray(q)
-    if q.shape != (model.nq,):
-        raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
+    if q.shape != (model.nq, *batch):
+        raise ValueError(f"q: expected shape {(model.nq, *batch)}, got {q.shape}")
     if _use_gather(model):
         return _evaluate_gathered(model, q, state, jacobian)
-    ctx = _Context(model, q)
+    ctx = _Context(model, q, batch)
     dt = model.body_pos.dtype
     nt, nv = model.ntendon, model.nv
     ten_L: list = [[] for _ in range(nt)]
@@ -424,52 +570,45 @@ def _evaluate(model: Model, q: jax.Array, state: WrapSegmentState | None, jacobi
             wrapped: dict = {}
             G = ctx.surface_world(w.surface)
             if dofs[f0] != dofs[fg]:
-                T0 = frame_apply(G, vec(wpk.tangent0))
+                T0 = frame_apply(G, wpk.tangent0)
                 ctx.piece(wrapped, 1.0, x0, f0, T0, fg, _unit(v_sub(T0, x0)))
             if dofs[fg] != dofs[f1]:
-                T1 = frame_apply(G, vec(wpk.tangent1))
+                T1 = frame_apply(G, wpk.tangent1)
                 ctx.piece(wrapped, 1.0, T1, fg, x1, f1, _unit(v_sub(x1, T1)))
             is_w = st_list[k].side != 0
             out = ten_J[w.tendon]
             for d in set(straight) | set(wrapped):
                 c = jnp.where(is_w, wrapped.get(d, 0.0), straight.get(d, 0.0)) / div[k]
                 out[d] = out[d] + c if d in out else c
-    zero = jnp.zeros((), dt)
     L = (
-        jnp.stack([sum(parts[1:], parts[0]) if parts else zero for parts in ten_L])
+        _rows([sum(parts[1:], parts[0]) if parts else None for parts in ten_L], batch, dt)
         if nt
-        else (jnp.zeros((0,), dt))
+        else (jnp.zeros((0, *batch), dt))
     )
-    valid = jnp.ones((nt,), bool)
+    valid = jnp.ones((nt, *batch), bool)
     if ws:
-        wlen = jnp.stack([p.length for p in wp_list])
-        wang = jnp.stack([p.angle for p in wp_list])
-        wval = jnp.stack([p.valid for p in wp_list])
+        wlen = _rows([p.length for p in wp_list], batch)
+        wang = _rows([p.angle for p in wp_list], batch)
+        wval = _rows([p.valid for p in wp_list], batch)
         per_t: list = [[] for _ in range(nt)]
         for k, w in enumerate(ws):
             per_t[w.tendon].append(wp_list[k].valid)
-        valid = jnp.stack(
-            [functools.reduce(jnp.logical_and, v) if v else jnp.ones((), bool) for v in per_t]
+        valid = _rows(
+            [functools.reduce(jnp.logical_and, v) if v else True for v in per_t], batch, bool
         )
         tl = TendonLengths(L, valid, wlen, wang, wval)
-        mstate = WrapSegmentState(*[jnp.stack(list(f)) for f in zip(*st_list, strict=True)])
+        mstate = WrapSegmentState(*[_rows(list(f), batch) for f in zip(*st_list, strict=True)])
     else:
-        z = jnp.zeros((0,), dt)
-        tl = TendonLengths(L, valid, z, z, jnp.zeros((0,), bool))
-        mstate = _empty_state(dt)
+        z = jnp.zeros((0, *batch), dt)
+        tl = TendonLengths(L, valid, z, z, jnp.zeros((0, *batch), bool))
+        mstate = _empty_state(dt, batch)
     if not jacobian:
         return TendonKinematics(tl, None, mstate)
     if nt and nv:
-        J = jnp.stack(
-            [
-                jnp.stack(
-                    [jnp.broadcast_to(jnp.asarray(row.get(d, zero), dt), ()) for d in range(nv)]
-                )
-                for row in ten_J
-            ]
-        )
+        J = _rows([row.get(d) for row in ten_J for d in range(nv)], batch, dt)
+        J = J.reshape(nt, nv, *batch)
     else:
-        J = jnp.zeros((nt, nv), dt)
+        J = jnp.zeros((nt, nv, *batch), dt)
     return TendonKinematics(tl, J, mstate)
 
 

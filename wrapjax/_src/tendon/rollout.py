@@ -28,7 +28,7 @@ from wrapjax._src.tendon.certificate import certified_ok, tendon_step_certificat
 from wrapjax._src.tendon.paths import (
     _dispatch,
     memoryless_state_at,
-    tendon_kinematics,
+    tendon_kinematics_batch,
     wrap_geometry,
 )
 from wrapjax._src.tree.model import Model
@@ -178,17 +178,14 @@ def tendon_rollout(
     states = states._replace(ok=states.ok & cert)
     state_T = state_T._replace(ok=state_T.ok & cert[-1])
 
-    def outputs(q, st):
-        st = WrapSegmentState(*st)
-        k = tendon_kinematics(model, q, st)  # lengths and Jacobian in one pass
-        tl, J = k.lengths, k.jacobian
-        ok = jnp.ones((model.ntendon,), jnp.int32)
-        if model.nwrap:
-            ten = jnp.asarray(np.asarray([w.tendon for w in model.wrap_segments], np.int32))
-            ok = ok.at[ten].min(st.ok.astype(jnp.int32))
-        return tl, J, tl.valid & ok.astype(bool)
-
-    tl, J, valid = jax.vmap(outputs)(Q, tuple(states))
+    # Lengths and Jacobian in one pass, the batch of samples evaluated together.
+    k = tendon_kinematics_batch(model, Q, states)
+    tl, J = k.lengths, k.jacobian
+    ok = jnp.ones(tl.length.shape, jnp.int32)
+    if model.nwrap:
+        ten = jnp.asarray(np.asarray([w.tendon for w in model.wrap_segments], np.int32))
+        ok = ok.at[:, ten].min(states.ok.astype(jnp.int32))
+    valid = tl.valid & ok.astype(bool)
     out = TendonOutput(
         length=tl.length,
         jacobian=J,

@@ -448,17 +448,27 @@ def _quat_mat_c(w, x, y, z):
     )
 
 
-def _normalize4_c(q):
-    """Components of q / |q| (identity for |q| = 0, MuJoCo's mju_normalize4), q (..., 4)."""
-    n = _normalize4(q)
-    return n[..., 0], n[..., 1], n[..., 2], n[..., 3]
+def _normalize4_c(w, x, y, z):
+    """Components of q / |q| for q = (w, x, y, z) given by components (identity for |q| = 0,
+    MuJoCo's mju_normalize4), finite gradients."""
+    sq = w * w + x * x + y * y + z * z
+    ok = sq > 0
+    n = jnp.sqrt(jnp.where(ok, sq, 1.0))
+    return (
+        jnp.where(ok, w / n, 1.0),
+        jnp.where(ok, x / n, 0.0),
+        jnp.where(ok, y / n, 0.0),
+        jnp.where(ok, z / n, 0.0),
+    )
 
 
 def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
     """World poses of the moving frames (`frame_plan`) and the dofs' world axes at q (nq,)
-    (batch: vmap). MuJoCo's joint conventions as in `body_poses`; the dof axes are those of
-    MuJoCo's qvel (ball: the body frame after the ball's rotation; free: world linear, then the
-    body frame's angular axes about the body origin)."""
+    (batch: vmap, or q (nq, *batch) with the batch axes last: every output component then has
+    the batch shape; the tendon paths' batch-last evaluation uses this). MuJoCo's joint
+    conventions as in `body_poses`; the dof axes are those of MuJoCo's qvel (ball: the body
+    frame after the ball's rotation; free: world linear, then the body frame's angular axes
+    about the body origin)."""
     plan = frame_plan(model)
     off_p, off_R = body_offsets(model)
     dt = model.body_pos.dtype
@@ -474,7 +484,7 @@ def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
         if model.jnt_type[js[0]] == "free":
             a, d = qadr[js[0]], dadr[js[0]]
             p = (q[a], q[a + 1], q[a + 2])
-            R = _quat_mat_c(*_normalize4_c(q[a + 3 : a + 7]))
+            R = _quat_mat_c(*_normalize4_c(*(q[a + 3 + i] for i in range(4))))
             F = Frame(p, R)
             e = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
             for i in range(3):
@@ -519,7 +529,7 @@ def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
                     for r in range(3)
                 )
             else:  # ball
-                Rj = _quat_mat_c(*_normalize4_c(q[a : a + 4]))
+                Rj = _quat_mat_c(*_normalize4_c(*(q[a + i] for i in range(4))))
             # F o (c - Rj c, Rj): rotation about the anchor c
             F = Frame(v_add(F.p, m_vec(F.R, v_sub(c, m_vec(Rj, c)))), m_mul(F.R, Rj))
             anchor = frame_apply(F, c)

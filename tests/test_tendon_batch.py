@@ -1,0 +1,195 @@
+"""`tendon_kinematics_batch`: the batch-last, chunked evaluation of many independent poses.
+
+It evaluates the same graph as the single-configuration `tendon_kinematics` with every scalar a
+chunk of poses, so the references are: MuJoCo's ten_length / ten_J (mj_tendon) at each pose,
+the vmapped single-configuration function (equal to rounding, every field, including the
+discrete states exactly), central finite differences of a loss for the gradient, and the
+chunking itself (any chunk size and lane count gives the same values).
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from test_kernel_inside import mjcf as inside_mjcf
+from test_kernel_inside import random_q as inside_random_q
+from test_tendon import _with_leaves, mujoco_tendons
+from test_tree import TREE_XML, random_qpos
+
+import wrapjax as wj
+from tests.mjcf_models import MYO, SITES_XML, WRAP_XML
+from wrapjax._src.tendon import paths
+from wrapjax._src.tendon.paths import tendon_kinematics
+
+N_Q = 1000
+MODELS = {
+    "sites": SITES_XML,  # every joint type, pulleys
+    "tree": TREE_XML,
+    "wraps": WRAP_XML,  # cylinders and spheres, with and without sidesites
+    "inside": None,  # MuJoCo's inside wrapping (a sidesite inside the surface)
+    "myoelbow": f"{MYO}/elbow/myoelbow_2dof6muscles.xml",
+    "myofinger": f"{MYO}/finger/myofinger_v0.xml",
+}
+
+
+def _load(name):
+    src = MODELS[name]
+    if name == "inside":
+        src = inside_mjcf()
+        m = mujoco.MjModel.from_xml_string(src)
+        return m, wj.load_mjcf(src), inside_random_q(np.random.default_rng(5), N_Q)
+    m = mujoco.MjModel.from_xml_path(src) if src.endswith(".xml") else None
+    m = m or mujoco.MjModel.from_xml_string(src)
+    return m, wj.load_mjcf(src), random_qpos(m, N_Q, np.random.default_rng(70))
+
+
+def _vmapped(model, Q, state=None):
+    if state is None:
+        return jax.jit(jax.vmap(lambda q: tendon_kinematics(model, q)))(Q)
+    return jax.jit(jax.vmap(lambda q, s: tendon_kinematics(model, q, s)))(Q, state)
+
+
+@pytest.fixture(scope="module", params=list(MODELS))
+def evaluated(request):
+    m, model, Q = _load(request.param)
+    Q = jnp.asarray(Q)
+    batch = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=300))(Q)
+    return m, model, Q, batch, _vmapped(model, Q)
+
+
+def _assert_same(a, b, atol):
+    """Every field of two TendonKinematics: floats to atol (relative to the field's scale),
+    integers and booleans exactly."""
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        assert x.shape == y.shape and x.dtype == y.dtype
+        if np.issubdtype(x.dtype, np.floating):
+            scale = max(1.0, float(np.abs(y).max(initial=0.0)))
+            np.testing.assert_allclose(x, y, rtol=0, atol=atol * scale)
+        else:
+            np.testing.assert_array_equal(x, y)
+
+
+def test_batch_matches_mujoco(evaluated):
+    m, model, Q, k, _ = evaluated
+    L_mj, J_mj = mujoco_tendons(m, np.asarray(Q))
+    np.testing.assert_allclose(np.asarray(k.lengths.length), L_mj, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(np.asarray(k.jacobian), J_mj, rtol=0, atol=1e-9)
+    assert np.abs(J_mj).max() > 1e-3  # the Jacobian is not trivially zero
+    assert np.asarray(k.lengths.valid).mean() >= 0.95
+
+
+def test_batch_equals_vmap(evaluated):
+    _, model, Q, k, kv = evaluated
+    assert k.jacobian.shape == (N_Q, model.ntendon, model.nv)
+    assert k.state.side.shape == (N_Q, model.nwrap)
+    _assert_same(k, kv, 1e-13)
+
+
+def test_batch_with_given_states_equals_vmap(evaluated):
+    _, model, Q, _, kv = evaluated
+    if not model.nwrap:
+        pytest.skip("no wrap segments")
+    # the other side of every wrapped segment: a state MuJoCo would not choose
+    st = kv.state._replace(side=-kv.state.side)
+    got = jax.jit(lambda Q, s: wj.tendon_kinematics_batch(model, Q, s, chunk=128, lanes=3))(Q, st)
+    ref = _vmapped(model, Q, st)
+    np.testing.assert_array_equal(np.asarray(got.state.side), np.asarray(st.side))
+    _assert_same(got, ref, 1e-13)
+
+
+@pytest.mark.parametrize(
+    "n, chunk, lanes", [(1, 8, 2), (7, 8, 2), (37, 5, 2), (37, 4, 3), (37, 37, 1)]
+)
+def test_chunking_gives_the_same_values(n, chunk, lanes):
+    _, model, Q = _load("wraps")
+    Q = jnp.asarray(Q[:n])
+    got = wj.tendon_kinematics_batch(model, Q, chunk=chunk, lanes=lanes)
+    _assert_same(got, _vmapped(model, Q), 1e-13)
+
+
+def test_empty_batch():
+    _, model, Q = _load("wraps")
+    k = wj.tendon_kinematics_batch(model, jnp.zeros((0, model.nq)))
+    assert k.lengths.length.shape == (0, model.ntendon)
+    assert k.jacobian.shape == (0, model.ntendon, model.nv)
+
+
+def test_gathered_model_batch_equals_vmap(monkeypatch):
+    monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
+    m, model, Q = _load("wraps")
+    assert paths._use_gather(model)
+    Q = jnp.asarray(Q[:200])
+    got = wj.tendon_kinematics_batch(model, Q, chunk=64)
+    _assert_same(got, _vmapped(model, Q), 1e-13)
+    L_mj, _ = mujoco_tendons(m, np.asarray(Q))
+    np.testing.assert_allclose(np.asarray(got.lengths.length), L_mj, rtol=1e-9)
+
+
+def test_float32_batch_equals_float32_vmap_and_float64():
+    _, model, Q = _load("myofinger")
+    Q = Q[:500]
+    m32 = jax.tree_util.tree_map(
+        lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, model
+    )
+    k32 = wj.tendon_kinematics_batch(m32, jnp.asarray(Q, jnp.float32), chunk=128)
+    kv32 = _vmapped(m32, jnp.asarray(Q, jnp.float32))
+    assert k32.lengths.length.dtype == jnp.float32
+    k64 = _vmapped(model, jnp.asarray(Q))
+    same = np.asarray(k64.state.side) == np.asarray(k32.state.side)
+    assert same.mean() > 0.99  # a float32 side choice may differ at a tie
+    rows = same.all(axis=1)
+    L32, L64 = np.asarray(k32.lengths.length), np.asarray(k64.lengths.length)
+    np.testing.assert_allclose(L32, np.asarray(kv32.lengths.length), rtol=1e-6)
+    np.testing.assert_allclose(L32[rows], L64[rows], rtol=2e-6)
+    J32, J64 = np.asarray(k32.jacobian), np.asarray(k64.jacobian)
+    np.testing.assert_allclose(J32[rows], J64[rows], rtol=0, atol=2e-6 * np.abs(J64).max())
+
+
+def test_gradient_matches_central_differences():
+    """d/d(site positions, radii, Q) of a weighted sum of lengths and Jacobian entries."""
+    _, model, Q = _load("wraps")
+    Q = jnp.asarray(Q[:40])
+    st = _vmapped(model, Q).state  # held fixed, as the finite differences must
+    rng = np.random.default_rng(3)
+    wL = jnp.asarray(rng.normal(size=(40, model.ntendon)))
+    wJ = jnp.asarray(rng.normal(size=(40, model.ntendon, model.nv)))
+
+    def loss(site_pos, radius, Q):
+        mdl = _with_leaves(model, site_pos=site_pos, wrap_radius=radius)
+        k = wj.tendon_kinematics_batch(mdl, Q, st, chunk=16)
+        return jnp.sum(wL * k.lengths.length) + jnp.sum(wJ * k.jacobian)
+
+    args = (model.site_pos, model.wrap_radius, Q)
+    grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))(*args)
+    f = jax.jit(loss)
+    h = 1e-6
+    for i, (a, g) in enumerate(zip(args, grads, strict=True)):
+        flat = np.asarray(a).reshape(-1)
+        for j in rng.choice(flat.size, size=min(6, flat.size), replace=False):
+            e = np.zeros_like(flat)
+            e[j] = h
+            plus = [*args]
+            minus = [*args]
+            plus[i] = jnp.asarray((flat + e).reshape(a.shape))
+            minus[i] = jnp.asarray((flat - e).reshape(a.shape))
+            fd = (float(f(*plus)) - float(f(*minus))) / (2 * h)
+            assert abs(float(np.asarray(g).reshape(-1)[j]) - fd) <= 1e-6 * max(1.0, abs(fd))
+
+
+def test_bad_input_is_refused_with_named_errors():
+    _, model, Q = _load("wraps")
+    Q = jnp.asarray(Q[:4])
+    with pytest.raises(ValueError, match="Q: expected shape"):
+        wj.tendon_kinematics_batch(model, Q[:, :-1])
+    with pytest.raises(ValueError, match="Q: expected shape"):
+        wj.tendon_kinematics_batch(model, Q[0])
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="chunk"):
+            wj.tendon_kinematics_batch(model, Q, chunk=bad)
+        with pytest.raises(ValueError, match="lanes"):
+            wj.tendon_kinematics_batch(model, Q, lanes=bad)
+    st = _vmapped(model, Q).state
+    with pytest.raises(ValueError, match="state.side"):
+        wj.tendon_kinematics_batch(model, Q, st._replace(side=st.side[:3]))

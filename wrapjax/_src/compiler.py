@@ -1,0 +1,44 @@
+"""Helpers that steer how XLA compiles a graph (not its values).
+
+`materialized(x, ref)`: the identity on a pytree x, computed into memory before any consumer
+reads it. XLA:CPU fuses a producer into every consumer, recomputing it per consumer and per
+element; for a concatenation or transpose consumer it emits a scalar, element-by-element loop
+with the producer's whole expression inside. `jax.lax.optimization_barrier` does not prevent
+this on CPU (the barrier is removed before fusion). A `while` loop whose trip count XLA cannot
+know at compile time is a real fusion boundary: its body runs once (twice when `ref` is NaN;
+the body is the identity either way), so x is written to a buffer and consumers read it.
+
+Differentiable: the tangent passes through unchanged (`jax.custom_jvp`; linear, so reverse mode
+works too); `vmap` batches the loop as any other.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["materialized"]
+
+
+def _flip(a: jax.Array) -> jax.Array:
+    return ~a if a.dtype == bool else -a
+
+
+@jax.custom_jvp
+def materialized(x, ref: jax.Array):
+    """x (any pytree of arrays), materialised; `ref` a runtime scalar (any real value; only
+    its NaN-ness is read, so that the trip count is unknown to the compiler)."""
+    trips = 1 + (ref != ref).astype(jnp.int32)
+
+    def body(carry):
+        i, y = carry
+        # Never flips (i >= 0), but the compiler cannot drop the loop as the identity.
+        return i + 1, jax.tree_util.tree_map(lambda a: jnp.where(i < 0, _flip(a), a), y)
+
+    return jax.lax.while_loop(lambda c: c[0] < trips, body, (jnp.int32(0), x))[1]
+
+
+@materialized.defjvp
+def _materialized_jvp(primals, tangents):
+    x, ref = primals
+    return materialized(x, ref), tangents[0]

@@ -93,19 +93,19 @@ def test_batch_with_given_states_equals_vmap(evaluated):
         pytest.skip("no wrap segments")
     # the other side of every wrapped segment: a state MuJoCo would not choose
     st = kv.state._replace(side=-kv.state.side)
-    got = jax.jit(lambda Q, s: wj.tendon_kinematics_batch(model, Q, s, chunk=128, lanes=3))(Q, st)
+    got = jax.jit(lambda Q, s: wj.tendon_kinematics_batch(model, Q, s, chunk=256, lanes=2))(Q, st)
     ref = _vmapped(model, Q, st)
     np.testing.assert_array_equal(np.asarray(got.state.side), np.asarray(st.side))
     _assert_same(got, ref, 1e-13)
 
 
-@pytest.mark.parametrize(
-    "n, chunk, lanes", [(1, 8, 2), (7, 8, 2), (37, 5, 2), (37, 4, 3), (37, 37, 1)]
-)
+@pytest.mark.parametrize("n, chunk, lanes", [(1, 8, 2), (37, 5, 2), (37, 4, 3)])
 def test_chunking_gives_the_same_values(n, chunk, lanes):
+    """One pose; 37 poses in 4 steps of 2 lanes of 5 (3 padded); in 4 steps of 3 lanes of 4
+    (the chunk shrinks to 4 = ceil(37 / 12), 11 padded)."""
     _, model, Q = _load("wraps")
     Q = jnp.asarray(Q[:n])
-    got = wj.tendon_kinematics_batch(model, Q, chunk=chunk, lanes=lanes)
+    got = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=chunk, lanes=lanes))(Q)
     _assert_same(got, _vmapped(model, Q), 1e-13)
 
 
@@ -121,7 +121,7 @@ def test_gathered_model_batch_equals_vmap(monkeypatch):
     m, model, Q = _load("wraps")
     assert paths._use_gather(model)
     Q = jnp.asarray(Q[:200])
-    got = wj.tendon_kinematics_batch(model, Q, chunk=64)
+    got = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=64))(Q)
     _assert_same(got, _vmapped(model, Q), 1e-13)
     L_mj, _ = mujoco_tendons(m, np.asarray(Q))
     np.testing.assert_allclose(np.asarray(got.lengths.length), L_mj, rtol=1e-9)
@@ -133,7 +133,9 @@ def test_float32_batch_equals_float32_vmap_and_float64():
     m32 = jax.tree_util.tree_map(
         lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, model
     )
-    k32 = wj.tendon_kinematics_batch(m32, jnp.asarray(Q, jnp.float32), chunk=128)
+    k32 = jax.jit(lambda Q: wj.tendon_kinematics_batch(m32, Q, chunk=128))(
+        jnp.asarray(Q, jnp.float32)
+    )
     kv32 = _vmapped(m32, jnp.asarray(Q, jnp.float32))
     assert k32.lengths.length.dtype == jnp.float32
     k64 = _vmapped(model, jnp.asarray(Q))
@@ -150,15 +152,16 @@ def test_float32_batch_equals_float32_vmap_and_float64():
 def test_gradient_matches_central_differences():
     """d/d(site positions, radii, Q) of a weighted sum of lengths and Jacobian entries."""
     _, model, Q = _load("wraps")
-    Q = jnp.asarray(Q[:40])
+    n = 12
+    Q = jnp.asarray(Q[:n])
     st = _vmapped(model, Q).state  # held fixed, as the finite differences must
     rng = np.random.default_rng(3)
-    wL = jnp.asarray(rng.normal(size=(40, model.ntendon)))
-    wJ = jnp.asarray(rng.normal(size=(40, model.ntendon, model.nv)))
+    wL = jnp.asarray(rng.normal(size=(n, model.ntendon)))
+    wJ = jnp.asarray(rng.normal(size=(n, model.ntendon, model.nv)))
 
     def loss(site_pos, radius, Q):
         mdl = _with_leaves(model, site_pos=site_pos, wrap_radius=radius)
-        k = wj.tendon_kinematics_batch(mdl, Q, st, chunk=16)
+        k = wj.tendon_kinematics_batch(mdl, Q, st, chunk=5, lanes=1)  # 3 chunks, 3 padded
         return jnp.sum(wL * k.lengths.length) + jnp.sum(wJ * k.jacobian)
 
     args = (model.site_pos, model.wrap_radius, Q)

@@ -454,8 +454,9 @@ def tendon_kinematics_batch(
     How: the single-configuration graph is evaluated once per chunk with every scalar an
     array of the chunk's poses (batch axis last, so that XLA's loops run over contiguous
     poses), the outputs written row by row and materialised before the final transposes
-    (`compiler.materialized`). Models on the gathered (large-model) path are vmapped per
-    chunk. Differentiable (jvp, grad) in the model's arrays and in Q.
+    (`compiler.materialized`). Models on the gathered (large-model) path are vmapped (their
+    arrays keep the pose axis first; chunking does not pay there). Differentiable (jvp, grad)
+    in the model's arrays and in Q.
     """
     Q = jnp.asarray(Q)
     if Q.ndim != 2 or Q.shape[1] != model.nq:
@@ -476,6 +477,10 @@ def tendon_kinematics_batch(
 
 def _batch(model: Model, Q: jax.Array, state, chunk: int, lanes: int) -> TendonKinematics:
     n = Q.shape[0]
+    if _use_gather(model):
+        # The gathered path's arrays keep the pose axis first; chunking does not pay there
+        # (myolegs, float32, 10^5 poses: 2.8e4 poses/s chunked in two lanes, 3.9e4 vmapped).
+        return _batch_vmap(model, Q, state)
     if n <= chunk:
         return _batch_chunk(model, Q, state)
     lanes = min(lanes, -(-n // chunk))
@@ -509,7 +514,7 @@ def _batch_vmap(model: Model, Q: jax.Array, state) -> TendonKinematics:
 
 
 def _batch_chunk(model: Model, Q: jax.Array, state) -> TendonKinematics:
-    if _use_gather(model) or Q.shape[0] == 0:
+    if Q.shape[0] == 0:
         return _batch_vmap(model, Q, state)
     st = None if state is None else WrapSegmentState(*[f.T for f in state])
     k = _evaluate(model, Q.T, st, True, batch=(Q.shape[0],))

@@ -27,7 +27,8 @@ Public API (everything else lives in private modules):
 
 Layout (dependencies point one way, top to bottom):
 
-* `wrapjax/_src/numerics.py`: epsilons and guarded elementary functions;
+* `wrapjax/_src/numerics.py`: epsilons and guarded elementary functions (`xla_flags.py`,
+  `compiler.py`: XLA:CPU flags and a fusion boundary);
 * `wrapjax/_src/rotations.py`: rotation helpers;
 * `wrapjax/_src/kernels/`: wrap kernels, one module per surface (`link_geometry.py` and
   `link_wrap.py`: a cable wrapping the robot's own cylindrical link);

@@ -89,9 +89,8 @@ def test_batch_equals_vmap(evaluated):
 
 def test_batch_with_given_states_equals_vmap(evaluated):
     _, model, Q, _, kv = evaluated
-    if not model.nwrap:
-        pytest.skip("no wrap segments")
-    # the other side of every wrapped segment: a state MuJoCo would not choose
+    # the other side of every wrapped segment: a state MuJoCo would not choose (the sites
+    # model has no wrap segment: (N, 0) states)
     st = kv.state._replace(side=-kv.state.side)
     got = jax.jit(lambda Q, s: wj.tendon_kinematics_batch(model, Q, s, chunk=256, lanes=2))(Q, st)
     ref = _vmapped(model, Q, st)

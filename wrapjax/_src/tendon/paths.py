@@ -267,8 +267,9 @@ def _comp_stack(rows, dt, batch: tuple[int, ...] = ()) -> jax.Array:
 
 def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path: bool = True):
     """Per wrap segment (wrap order): its state (the given one, or MuJoCo's memoryless choice
-    when `state` is None) and its `WrapSegmentPath`, as lists of per-segment fields. The
-    kernels run once per static group (surface type, sidesite presence) on the group's stacked
+    when `state` is None) and its `WrapSegmentPath`, as lists of per-segment fields (the
+    path's tangent points as component 3-tuples, not (..., 3) arrays). The kernels run once
+    per static group (surface type, sidesite presence) on the group's stacked
     local points; the inputs and outputs are gathered and scattered by static slices only."""
     model = ctx.model
     ws = model.wrap_segments
@@ -420,7 +421,7 @@ def tendon_kinematics(
 # a lax.map (XLA:CPU runs independent work on separate cores; one lane leaves the second core
 # half idle). 10^5 poses, 2-core Xeon, float32: finger 1.06e6 poses/s (vmap) -> 1.28e6 (one
 # lane of 8192) -> 1.51e6 (two lanes), elbow 1.69e6 (one lane) -> 2.08e6 (two). A second lane
-# doubles the compile time, so it is used only when the batch fills both lanes.
+# doubles the compile time, so it is used only when N > chunk.
 BATCH_CHUNK = 8192
 BATCH_LANES = 2
 

@@ -272,16 +272,15 @@ class TendonAnalysis(NamedTuple):
 
 
 def _analyse_one(model, Q, max_step_rad):
-    import jax
+    import jax.numpy as jnp
 
-    from wrapjax._src.kernels.surface import WrapSegmentState
     from wrapjax._src.tendon.paths import tendon_kinematics_batch
-    from wrapjax._src.tendon.rollout import tendon_rollout, tendon_state
+    from wrapjax._src.tendon.rollout import TendonState, tendon_rollout, tendon_state
 
     _, out = tendon_rollout(model, Q, tendon_state(model, Q[0]), max_step_rad=max_step_rad)
-    mem = jax.vmap(lambda q: tendon_state(model, q))(Q)
-    k = tendon_kinematics_batch(model, Q, WrapSegmentState(*mem))
-    return out, mem, k.lengths.length, k.jacobian
+    # MuJoCo's memoryless choice at every sample and its lengths / ten_J in one pass.
+    k = tendon_kinematics_batch(model, jnp.asarray(Q, model.body_pos.dtype))
+    return out, TendonState(*k.state), k.lengths.length, k.jacobian
 
 
 def analyse_tendons(

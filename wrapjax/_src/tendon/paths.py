@@ -509,9 +509,7 @@ def _batch(model: Model, Q: jax.Array, state, chunk: int, lanes: int) -> TendonK
 
 
 def _batch_vmap(model: Model, Q: jax.Array, state) -> TendonKinematics:
-    if state is None:
-        return jax.vmap(lambda q: _evaluate(model, q, None, True))(Q)
-    return jax.vmap(lambda q, s: _evaluate(model, q, s, True))(Q, state)
+    return jax.vmap(lambda q, s: _evaluate(model, q, s, True))(Q, state)  # state: None too
 
 
 def _batch_chunk(model: Model, Q: jax.Array, state) -> TendonKinematics:

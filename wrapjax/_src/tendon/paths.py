@@ -193,15 +193,6 @@ class _Context:
             out[d] = out[d] + c if d in out else c
 
 
-def _stack3(rows, dt) -> jax.Array:
-    """(n, 3) array of a list of component 3-tuples (of broadcast-compatible shapes)."""
-    if not rows:
-        return jnp.zeros((0, 3), dt)
-    return jnp.stack(
-        [jnp.stack(jnp.broadcast_arrays(*[jnp.asarray(c, dt) for c in r])) for r in rows]
-    )
-
-
 def _unit(d: tuple) -> tuple:
     """d / |d| (0 where d = 0, finite gradients)."""
     n = safe_norm_components(*d)
@@ -225,9 +216,9 @@ def _wrap_geometry(ctx: _Context) -> WrapGeometry:
         z = jnp.zeros((0, 3), dt)
         return WrapGeometry(z, z, z, jnp.zeros((0,), dt))
     zero = (jnp.zeros((), dt),) * 3
-    p0 = _stack3([ctx.site_in_surface(w.site0, w.surface) for w in ws], dt)
-    p1 = _stack3([ctx.site_in_surface(w.site1, w.surface) for w in ws], dt)
-    side = _stack3(
+    p0 = _comp_stack([ctx.site_in_surface(w.site0, w.surface) for w in ws], dt)
+    p1 = _comp_stack([ctx.site_in_surface(w.site1, w.surface) for w in ws], dt)
+    side = _comp_stack(
         [ctx.site_in_surface(w.sidesite, w.surface) if w.sidesite >= 0 else zero for w in ws],
         dt,
     )

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from wrapjax._src.numerics import atan2
+from wrapjax._src.numerics import atan2_fusible
 
 __all__ = [
     "CableGeometry",
@@ -92,8 +92,10 @@ def cable_geometry(p_i: jax.Array, a: jax.Array) -> CableGeometry:
     y_s = jnp.where(outside, y, 0.0)
     rho = jnp.sqrt(rho2_s)
     t = jnp.sqrt(rho2_s - a2)
-    phi = atan2(y_s, x_s)
-    beta = atan2(t, jnp.broadcast_to(a, jnp.shape(t)))
+    # `atan2_fusible` (one reciprocal, read once): XLA fuses each angle into one loop with its
+    # inputs; `atan2`'s quotient, read several times, split the geometry into a dozen loops.
+    phi = atan2_fusible(y_s, x_s)
+    beta = atan2_fusible(t, jnp.broadcast_to(a, jnp.shape(t)))
     return CableGeometry(x, y, z, rho, t, phi, beta, outside)
 
 

@@ -16,7 +16,7 @@ import pytest
 from _cases import rodrigues
 
 import wrapjax as wj
-from wrapjax._src.kernels.link_wrap import wrap_transition
+from wrapjax._src.kernels.link_wrap import lift_phi_jump, wrap_transition
 from wrapjax._src.numerics import acos, atan2
 from wrapjax._src.rollout import DEFAULT_MAX_STEP_RAD, step_bound
 from wrapjax._src.state import cable_geometries
@@ -73,6 +73,30 @@ def test_acos_matches_numpy(dtype):
     err = np.abs(got.astype(np.float64) - np.arccos(c.astype(np.float64)))
     assert err.max() <= 2 * TOL[dtype]
     assert got[-5] == 0.0 and abs(got[-4] - np.pi) <= TOL[dtype]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_lift_phi_is_bitwise_the_remainder_form(dtype):
+    """`lift_phi_jump` (two selects) against ``phi_prev + remainder(phi - phi_prev + pi, 2 pi)
+    - pi`` computed by NumPy (C fmod) in the same precision: the same bits, on random angles
+    and on every pair of the special angles (+-pi, +-0, the neighbours of +-pi, +-pi/2); the
+    jump is ``round((lifted - phi) / 2 pi)``."""
+    rng = np.random.default_rng(5)
+    pi = dtype(np.pi)
+    special = np.array([-pi, pi, 0.0, -0.0, np.nextafter(pi, 0), np.nextafter(-pi, 0)], dtype)
+    special = np.concatenate([special, special / 2])
+    phi = np.concatenate(
+        [rng.uniform(-np.pi, np.pi, 200_000).astype(dtype), np.repeat(special, 12)]
+    )
+    prev = np.concatenate([rng.uniform(-np.pi, np.pi, 200_000).astype(dtype), np.tile(special, 12)])
+    lifted, jump = jax.jit(lift_phi_jump)(phi, prev)
+    lifted, jump = np.asarray(lifted), np.asarray(jump)
+    two_pi = dtype(2 * np.pi)
+    expected = prev + np.remainder(phi - prev + pi, two_pi) - pi
+    assert lifted.dtype == dtype
+    np.testing.assert_array_equal(lifted.view(np.uint8), expected.view(np.uint8))
+    np.testing.assert_array_equal(jump, np.round((expected - phi) / two_pi).astype(np.int32))
+    assert set(np.unique(jump)) == {-1, 0, 1}
 
 
 def test_atan2_gradient_is_the_closed_form():

@@ -31,6 +31,7 @@ from wrapjax._src.kernels.link_geometry import (
 from wrapjax._src.kernels.link_wrap import (
     cable_kinematics_components,
     lift_phi,
+    lift_phi_jump,
     transition_branch,
     transition_core,
 )
@@ -182,9 +183,7 @@ def _transition_scan(state0: WrapState, phi, beta, outside, cert, max_step_rad):
     (`_transition_parallel`); a sequential loop takes over from the first sample where the
     check fails, so the states are those of the plain per-sample recurrence, bit for bit.
     """
-    # phi at the previous sample (sample 0: the state is given at this pose, a zero step).
-    phi_free = jnp.concatenate([phi[:1], lift_phi(phi[1:], phi[:-1])])
-    lam, w, n, amb = _transition_parallel(state0, phi, beta, phi_free, outside, max_step_rad)
+    lam, w, n, amb = _transition_parallel(state0, phi, beta, outside, max_step_rad)
     # ok_t = ok_{t-1} & good_t & ~amb_t: a cumulative AND along the samples (sample 0, a zero
     # step, is certified where its bound exists; the steps 1 to T-1 by slices).
     cert, cert0 = cert
@@ -195,6 +194,14 @@ def _transition_scan(state0: WrapState, phi, beta, outside, cert, max_step_rad):
     ok = state0.ok[None] & (jax.lax.broadcasted_iota(jnp.int32, phi.shape, 0) < first_bad[None])
     states = WrapState(lam, n, w.astype(state0.w.dtype), ok)
     return jax.tree_util.tree_map(lambda x: x[-1], states), states
+
+
+def _prepend(first: jax.Array, rest: jax.Array) -> jax.Array:
+    """`concatenate([first[None], rest])` along axis 0, as `rest` written in place into a
+    broadcast of `first` (XLA:CPU writes a concatenation in a scalar loop, an update of a
+    slice in a vectorised one)."""
+    full = jnp.broadcast_to(first[None], (rest.shape[0] + 1,) + rest.shape[1:])
+    return jax.lax.dynamic_update_slice_in_dim(full, rest.astype(full.dtype), 1, axis=0)
 
 
 def _first_true(flags: jax.Array) -> jax.Array:
@@ -235,7 +242,43 @@ def _step_states(lam_prev, w_prev, phi, beta, phi_free, outside, max_step_rad):
     return lam, w, jnp.floor(w / TWO_PI).astype(jnp.int32), amb
 
 
-def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_step_rad):
+def _mode(phi_c: jax.Array, beta: jax.Array) -> jax.Array:
+    """The direction (float, in {-1, 0, +1}) that the continuous angle phi_c gives: +1 past
+    +beta, -1 past -beta, 0 (free) between."""
+    one = jnp.ones_like(phi_c)
+    return jnp.where(phi_c > beta, one, jnp.where(phi_c < -beta, -one, 0.0 * one))
+
+
+class _Candidates(NamedTuple):
+    """Candidate states of samples (floats, see `_candidates`): direction, wrap angle,
+    revolution count, the ambiguity flag and whether the candidate passes its check."""
+
+    lam: jax.Array
+    w: jax.Array
+    n: jax.Array
+    ambiguous: jax.Array
+    passed: jax.Array
+
+
+def _candidates(lam_prev, w_prev, K, phi, beta, phi_free, outside, max_step_rad) -> _Candidates:
+    """The step `transition_branch` from the candidate previous direction `lam_prev` on the
+    branch that K gives (lam = +1: phi_c = phi + 2 pi K; lam = -1: phi_c = -(w + beta) =
+    phi - 2 pi K), and its check against the recurrence (`_transition_parallel`): the
+    branch `transition_core` picks from the previous candidate angle `w_prev` is that one, the
+    new direction is the one phi_c gives, and the base point is outside. Elementwise."""
+    raw = lam_prev * phi - beta
+    lam_f, w, n_f, w_cont, entry_amb = transition_branch(
+        lam_prev, raw, lam_prev * K, beta, phi_free, max_step_rad
+    )
+    wrapped_prev = lam_prev != 0
+    amb = entry_amb | (wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad))
+    k_true = jnp.round((w_prev - raw) / TWO_PI)
+    mode = _mode(phi + TWO_PI * K, beta)
+    passed = outside & (lam_f == mode) & (~wrapped_prev | (k_true == lam_prev * K))
+    return _Candidates(lam_f, w, n_f, amb, passed)
+
+
+def _transition_parallel(state0: WrapState, phi, beta, outside, max_step_rad):
     """The states (lam, w, n, ambiguous), each (T, m), of the recurrence `_step_states`.
 
     Every sample's phi_c (the base point's angle counted continuously, `wrap_transition`) is
@@ -249,6 +292,12 @@ def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_st
     the samples); from the first sample that fails on, a sequential loop evaluates
     `_step_states` (under `vmap` the loop runs as long as the longest such tail, zero steps
     when none fails, which is the rule on well-sampled trajectories).
+
+    Sample 0 (a step from the given state at this pose, phi_free = phi) and the steps 1 to
+    T-1 are evaluated apart, the latter from slices of the geometry at both ends of each step
+    (the previous sample's K is K minus the step's jump), so that no (T, m) array but the
+    outputs is assembled from shifted pieces (XLA:CPU writes a concatenation in a scalar loop
+    with its producers inside).
     """
     dtype = phi.dtype
     T = phi.shape[0]
@@ -256,30 +305,33 @@ def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_st
     w0 = state0.w.astype(dtype)
     # K at sample 0 from the given state (phi_c = lam0 (w0 + beta) when wrapped, else phi).
     K0 = jnp.where(state0.lam != 0, jnp.round((lam0_f * (w0 + beta[0]) - phi[0]) / TWO_PI), 0.0)
-    K = K0 + jnp.cumsum(jnp.round((phi_free - phi) / TWO_PI), axis=0)
-    phi_c = phi + TWO_PI * K
-    one = jnp.ones_like(phi)
-    mode = jnp.where(phi_c > beta, one, jnp.where(phi_c < -beta, -one, 0.0 * one))
-    lam_prev = jnp.concatenate([lam0_f[None], mode[:-1]])
-    # lam = +1: phi_c = phi + 2 pi k; lam = -1: phi_c = -(w + beta) = phi - 2 pi k.
-    raw = lam_prev * phi - beta
-    lam_f, w, n_f, w_cont, entry_amb = transition_branch(
-        lam_prev, raw, lam_prev * K, beta, phi_free, max_step_rad
+    first = _candidates(lam0_f, w0, K0, phi[0], beta[0], phi[0], outside[0], max_step_rad)
+    # Steps 1 to T-1 (row s is sample s + 1): phi lifted next to the previous sample's, the
+    # jump of the lift, K (integers, summed exactly) there and at the previous sample.
+    phi_free, jump = lift_phi_jump(phi[1:], phi[:-1])
+    K = K0 + jnp.cumsum(jump, axis=0).astype(dtype)
+    K_prev = K - jump.astype(dtype)
+    lam_prev = _mode(phi[:-1] + TWO_PI * K_prev, beta[:-1])
+    # The previous candidate wrap angle of each step: sample 0's, then the steps' own.
+    w_steps = transition_branch(
+        lam_prev, lam_prev * phi[1:] - beta[1:], lam_prev * K, beta[1:], phi_free, max_step_rad
+    )[1]
+    w_all = _prepend(first.w, w_steps)
+    steps = _candidates(
+        lam_prev, w_all[:-1], K, phi[1:], beta[1:], phi_free, outside[1:], max_step_rad
     )
-    w_prev = jnp.concatenate([w0[None], w[:-1]])
-    wrapped_prev = lam_prev != 0
-    amb = entry_amb | (wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad))
-    k_true = jnp.round((w_prev - raw) / TWO_PI)
-    passed = outside & (lam_f == mode) & (~wrapped_prev | (k_true == lam_prev * K))
-    # The first failing sample (T when none): its state is the step from the (right)
-    # candidate before it, the samples after it are recomputed in sequence.
     # The first failing sample of the trajectory (T when none), then of the whole batch under
     # vmap (`_batch_min`: the loop index stays unbatched, each step reads and writes one row
     # of samples as in a scan). From there every step is recomputed in sequence: exact for
     # all trajectories, as a step from an exact state reproduces the candidate that passed.
-    t_start = _batch_min(jnp.min(_first_true(~passed)))
-    lam = lam_f.astype(jnp.int32)
-    n = n_f.astype(jnp.int32)
+    first_fail = jnp.where(first.passed, _first_true(~steps.passed) + 1, 0)
+    t_start = _batch_min(jnp.min(first_fail))
+    lam = _prepend(first.lam.astype(jnp.int32), steps.lam.astype(jnp.int32))
+    # n = floor(w / 2 pi) as in `transition_branch`, from the stored angles (one pass over w
+    # rather than the step recomputed).
+    n = jnp.floor(w_all / TWO_PI).astype(jnp.int32)
+    amb = _prepend(first.ambiguous, steps.ambiguous)
+    w = w_all
 
     def cond(c):
         return c[0] < T
@@ -288,8 +340,13 @@ def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_st
         # The previous state is carried (not read back from the arrays, which would make XLA
         # copy them at every step to order the read before the write).
         t, lp, wp, lam_a, w_a, n_a, amb_a = c
-        xs = [jax.lax.dynamic_index_in_dim(v, t, 0, False) for v in (phi, beta, phi_free, outside)]
-        new = _step_states(lp, wp, *xs, max_step_rad)
+        phi_t, beta_t, outside_t = (
+            jax.lax.dynamic_index_in_dim(v, t, 0, False) for v in (phi, beta, outside)
+        )
+        phi_p = jax.lax.dynamic_index_in_dim(phi, jnp.maximum(t - 1, 0), 0, False)
+        # Sample 0: the state is given at this pose (a zero step, phi_free = phi).
+        phi_free_t = jnp.where(t == 0, phi_t, lift_phi(phi_t, phi_p))
+        new = _step_states(lp, wp, phi_t, beta_t, phi_free_t, outside_t, max_step_rad)
         arrs = [
             jax.lax.dynamic_update_index_in_dim(a, v, t, 0)
             for a, v in zip((lam_a, w_a, n_a, amb_a), new, strict=True)
@@ -297,9 +354,9 @@ def _transition_parallel(state0: WrapState, phi, beta, phi_free, outside, max_st
         return (t + 1, new[0], new[1], *arrs)
 
     tp = jnp.maximum(t_start - 1, 0)
-    first = t_start == 0
-    lp = jnp.where(first, state0.lam, jax.lax.dynamic_index_in_dim(lam, tp, 0, False))
-    wp = jnp.where(first, w0, jax.lax.dynamic_index_in_dim(w, tp, 0, False))
+    is_first = t_start == 0
+    lp = jnp.where(is_first, state0.lam, jax.lax.dynamic_index_in_dim(lam, tp, 0, False))
+    wp = jnp.where(is_first, w0, jax.lax.dynamic_index_in_dim(w, tp, 0, False))
     _, _, _, lam, w, n, amb = jax.lax.while_loop(cond, body, (t_start, lp, wp, lam, w, n, amb))
     return lam, w, n, amb
 

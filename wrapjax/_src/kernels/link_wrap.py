@@ -32,6 +32,7 @@ __all__ = [
     "transition_core",
     "transition_branch",
     "lift_phi",
+    "lift_phi_jump",
     "cable_kinematics_components",
 ]
 
@@ -108,7 +109,26 @@ def wrap_transition(
 
 def lift_phi(phi: jax.Array, phi_prev: jax.Array) -> jax.Array:
     """phi lifted to the branch nearest `phi_prev`: `phi_prev + d`, d in [-pi, pi), rad."""
-    return phi_prev + jnp.remainder(phi - phi_prev + math.pi, TWO_PI) - math.pi
+    return lift_phi_jump(phi, phi_prev)[0]
+
+
+def lift_phi_jump(phi: jax.Array, phi_prev: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """`lift_phi` and the jump of the lift: `(lifted, jump)`, jump int32 in {-1, 0, +1} with
+    ``lifted - phi = 2 pi jump`` up to rounding (so ``jump = round((lifted - phi) / 2 pi)``).
+
+    For phi and phi_prev in [-pi, pi] (angles from `atan2`) the shifted difference
+    ``x = phi - phi_prev + pi`` lies in [-pi, 3 pi], where ``remainder(x, 2 pi)`` is ``x + 2 pi``
+    below 0, ``x - 2 pi`` (exact: Sterbenz) from 2 pi on and ``x`` between: written so, with two
+    selects, the lifted values are bit for bit those of ``phi_prev + remainder(x, 2 pi) - pi``
+    (tests/test_rollout_fast.py), for which XLA:CPU calls a scalar `fmod` per element.
+    """
+    x = phi - phi_prev + math.pi
+    below, above = x < 0, x >= TWO_PI
+    # x plus a selected constant (0 or +-2 pi): XLA folds (x + c1) + c2 into x + (c1 + c2),
+    # which would change the rounding; x + 0 = x exactly.
+    shift = jnp.where(below, TWO_PI, jnp.where(above, -TWO_PI, 0.0))
+    jump = below.astype(jnp.int32) - above.astype(jnp.int32)
+    return phi_prev + (x + shift) - math.pi, jump
 
 
 def transition_core(lam_f, w_prev, phi, beta, phi_free, max_step_rad: float):

@@ -368,12 +368,31 @@ def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
     3-vectors (leave point, direction, Jacobian row) are formed in the link frame and rotated
     to the world frame straight into their stacked (..., m, 3) outputs (`rotate_stacked`). The
     Jacobian row is -(B x u) = R (-(B_link x u_link)) (a rotation preserves cross products).
+    In float64 only the leave point is rotated; u and -(B x u) follow from it in the world
+    frame (below).
     """
     length, w, B_i, u_i, b = cable_kinematics_components(geom, robot.a, lam, w_state)
     B_l = to_link_components(B_i, robot.rA, robot.h, point=True)
-    u_l = to_link_components(u_i, robot.rA, robot.h, point=False)
-    jac_l = jacobian_closed_form_components(B_l, u_l)
-    B, u, jac = (rotate_stacked(v, R) for v in (B_l, u_l, jac_l))
+    if length.dtype != jnp.float64:
+        u_l = to_link_components(u_i, robot.rA, robot.h, point=False)
+        jac_l = jacobian_closed_form_components(B_l, u_l)
+        B, u, jac = (rotate_stacked(v, R) for v in (B_l, u_l, jac_l))
+        return length, w, B, u, b, jac
+    # float64: u and the Jacobian row from the stacked world leave points, u = (P - B) / |P - B|
+    # (the base points are fixed in the world frame), the same vectors to rounding. XLA then
+    # keeps about half the temporaries (10 MB instead of 21 MB at 100 x 1000 poses: fewer fresh
+    # pages per call); in float32 the link-frame form above is the faster one (measured with
+    # benchmarks/run.py, interleaved rounds).
+    B = rotate_stacked(B_l, R)
+    B_w = [B[..., c] for c in range(3)]
+    d = [robot.P[:, c] - B_w[c] for c in range(3)]
+    dn2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    nz = dn2 > 0
+    inv_dn = jnp.where(nz, 1.0 / jnp.sqrt(jnp.where(nz, dn2, 1.0)), 1.0)
+    u_w = [dc * inv_dn for dc in d]
+    jac_w = jacobian_closed_form_components(B_w, u_w)
+    eye = jnp.eye(3, dtype=B.dtype)  # stacked by broadcasting (no concatenation)
+    u, jac = (sum(v[c][..., None] * eye[c] for c in range(3)) for v in (u_w, jac_w))
     return length, w, B, u, b, jac
 
 

@@ -326,7 +326,10 @@ def _transition_parallel(state0: WrapState, phi, beta, outside, max_step_rad):
     # all trajectories, as a step from an exact state reproduces the candidate that passed.
     first_fail = jnp.where(first.passed, _first_true(~steps.passed) + 1, 0)
     t_start = _batch_min(jnp.min(first_fail))
-    lam = _prepend(first.lam.astype(jnp.int32), steps.lam.astype(jnp.int32))
+    # Where a step passes its check its direction is the mode that phi_c gives (read from fewer
+    # arrays than the step); from the first failing sample on the loop below overwrites them.
+    mode = _mode(phi[1:] + TWO_PI * K, beta[1:])
+    lam = _prepend(first.lam.astype(jnp.int32), mode.astype(jnp.int32))
     # n = floor(w / 2 pi) as in `transition_branch`, from the stored angles (one pass over w
     # rather than the step recomputed).
     n = jnp.floor(w_all / TWO_PI).astype(jnp.int32)

@@ -249,33 +249,41 @@ def _mode(phi_c: jax.Array, beta: jax.Array) -> jax.Array:
     return jnp.where(phi_c > beta, one, jnp.where(phi_c < -beta, -one, 0.0 * one))
 
 
-class _Candidates(NamedTuple):
-    """Candidate states of samples (floats, see `_candidates`): direction, wrap angle,
-    revolution count, the ambiguity flag and whether the candidate passes its check."""
+class _Candidate(NamedTuple):
+    """A step's candidate state from a candidate previous direction (`_candidate`), floats:
+    the shifted angle raw = lam_prev phi - beta, the new direction, wrap angle and continued
+    angle (`transition_branch`), the flag of a deep entry, and the direction that phi_c itself
+    gives (`_mode`)."""
 
+    raw: jax.Array
     lam: jax.Array
     w: jax.Array
-    n: jax.Array
-    ambiguous: jax.Array
-    passed: jax.Array
+    w_cont: jax.Array
+    entry_ambiguous: jax.Array
+    mode: jax.Array
 
 
-def _candidates(lam_prev, w_prev, K, phi, beta, phi_free, outside, max_step_rad) -> _Candidates:
+def _candidate(lam_prev, K, phi, beta, phi_free, max_step_rad) -> _Candidate:
     """The step `transition_branch` from the candidate previous direction `lam_prev` on the
     branch that K gives (lam = +1: phi_c = phi + 2 pi K; lam = -1: phi_c = -(w + beta) =
-    phi - 2 pi K), and its check against the recurrence (`_transition_parallel`): the
-    branch `transition_core` picks from the previous candidate angle `w_prev` is that one, the
-    new direction is the one phi_c gives, and the base point is outside. Elementwise."""
+    phi - 2 pi K), elementwise."""
     raw = lam_prev * phi - beta
-    lam_f, w, n_f, w_cont, entry_amb = transition_branch(
+    lam_f, w, _, w_cont, entry_amb = transition_branch(
         lam_prev, raw, lam_prev * K, beta, phi_free, max_step_rad
     )
+    return _Candidate(raw, lam_f, w, w_cont, entry_amb, _mode(phi + TWO_PI * K, beta))
+
+
+def _check(c: _Candidate, lam_prev, w_prev, K, outside, max_step_rad):
+    """`(ambiguous, passed)` of a candidate step given the previous candidate wrap angle: the
+    flags of `transition_core`, and whether the step is the recurrence's (the branch it picks
+    from `w_prev` is K's, the new direction is the mode phi_c gives, the base point is
+    outside). Elementwise."""
     wrapped_prev = lam_prev != 0
-    amb = entry_amb | (wrapped_prev & (jnp.abs(w_cont - w_prev) > max_step_rad))
-    k_true = jnp.round((w_prev - raw) / TWO_PI)
-    mode = _mode(phi + TWO_PI * K, beta)
-    passed = outside & (lam_f == mode) & (~wrapped_prev | (k_true == lam_prev * K))
-    return _Candidates(lam_f, w, n_f, amb, passed)
+    amb = c.entry_ambiguous | (wrapped_prev & (jnp.abs(c.w_cont - w_prev) > max_step_rad))
+    k_true = jnp.round((w_prev - c.raw) / TWO_PI)
+    passed = outside & (c.lam == c.mode) & (~wrapped_prev | (k_true == lam_prev * K))
+    return amb, passed
 
 
 def _transition_parallel(state0: WrapState, phi, beta, outside, max_step_rad):
@@ -305,36 +313,32 @@ def _transition_parallel(state0: WrapState, phi, beta, outside, max_step_rad):
     w0 = state0.w.astype(dtype)
     # K at sample 0 from the given state (phi_c = lam0 (w0 + beta) when wrapped, else phi).
     K0 = jnp.where(state0.lam != 0, jnp.round((lam0_f * (w0 + beta[0]) - phi[0]) / TWO_PI), 0.0)
-    first = _candidates(lam0_f, w0, K0, phi[0], beta[0], phi[0], outside[0], max_step_rad)
+    first = _candidate(lam0_f, K0, phi[0], beta[0], phi[0], max_step_rad)
     # Steps 1 to T-1 (row s is sample s + 1): phi lifted next to the previous sample's, the
     # jump of the lift, K (integers, summed exactly) there and at the previous sample.
     phi_free, jump = lift_phi_jump(phi[1:], phi[:-1])
     K = K0 + jnp.cumsum(jump, axis=0).astype(dtype)
     K_prev = K - jump.astype(dtype)
     lam_prev = _mode(phi[:-1] + TWO_PI * K_prev, beta[:-1])
-    # The previous candidate wrap angle of each step: sample 0's, then the steps' own.
-    w_steps = transition_branch(
-        lam_prev, lam_prev * phi[1:] - beta[1:], lam_prev * K, beta[1:], phi_free, max_step_rad
-    )[1]
-    w_all = _prepend(first.w, w_steps)
-    steps = _candidates(
-        lam_prev, w_all[:-1], K, phi[1:], beta[1:], phi_free, outside[1:], max_step_rad
-    )
+    steps = _candidate(lam_prev, K, phi[1:], beta[1:], phi_free, max_step_rad)
+    # Each step is checked against the candidate wrap angle before it: sample 0's, then the
+    # steps' own.
+    w = _prepend(first.w, steps.w)
+    amb0, passed0 = _check(first, lam0_f, w0, K0, outside[0], max_step_rad)
+    amb_steps, passed = _check(steps, lam_prev, w[:-1], K, outside[1:], max_step_rad)
     # The first failing sample of the trajectory (T when none), then of the whole batch under
     # vmap (`_batch_min`: the loop index stays unbatched, each step reads and writes one row
     # of samples as in a scan). From there every step is recomputed in sequence: exact for
     # all trajectories, as a step from an exact state reproduces the candidate that passed.
-    first_fail = jnp.where(first.passed, _first_true(~steps.passed) + 1, 0)
+    first_fail = jnp.where(passed0, _first_true(~passed) + 1, 0)
     t_start = _batch_min(jnp.min(first_fail))
     # Where a step passes its check its direction is the mode that phi_c gives (read from fewer
     # arrays than the step); from the first failing sample on the loop below overwrites them.
-    mode = _mode(phi[1:] + TWO_PI * K, beta[1:])
-    lam = _prepend(first.lam.astype(jnp.int32), mode.astype(jnp.int32))
+    lam = _prepend(first.mode.astype(jnp.int32), steps.mode.astype(jnp.int32))
     # n = floor(w / 2 pi) as in `transition_branch`, from the stored angles (one pass over w
     # rather than the step recomputed).
-    n = jnp.floor(w_all / TWO_PI).astype(jnp.int32)
-    amb = _prepend(first.ambiguous, steps.ambiguous)
-    w = w_all
+    n = jnp.floor(w / TWO_PI).astype(jnp.int32)
+    amb = _prepend(amb0, amb_steps)
 
     def cond(c):
         return c[0] < T

@@ -26,6 +26,18 @@ def safe_norm_components(*v: jax.Array) -> jax.Array:
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
 
 
+def unit_components(*v: jax.Array) -> tuple[jax.Array, ...]:
+    """v / |v| for the vector whose components are `v`, elementwise, as a tuple of components
+    (0 where v = 0), with one square root and one division; finite gradients at v = 0
+    (double-where guard)."""
+    sq = v[0] * v[0]
+    for c in v[1:]:
+        sq = sq + c * c
+    nz = sq > 0
+    inv = jnp.where(nz, 1.0 / jnp.sqrt(jnp.where(nz, sq, 1.0)), 1.0)
+    return tuple(c * inv for c in v)
+
+
 # Trajectory files (wrapjax/_src/io/trajectory_csv.py): a quaternion row with a smaller norm is
 # refused as zero; a rotation-matrix row (printed to a few digits) is accepted when
 # max |R^T R - I| and |det R - 1| are within this tolerance, then projected onto SO(3).

@@ -35,7 +35,7 @@ from wrapjax._src.kernels.link_wrap import (
     transition_branch,
     transition_core,
 )
-from wrapjax._src.numerics import TWO_PI, acos
+from wrapjax._src.numerics import TWO_PI, acos, unit_components
 from wrapjax._src.robot import Robot
 from wrapjax._src.rotations import interpolate_rotations, validate_rotations
 from wrapjax._src.state import WrapState, cable_geometries
@@ -392,14 +392,11 @@ def _kinematics_all(robot: Robot, R: jax.Array, geom, lam, w_state):
     # benchmarks/run.py, interleaved rounds).
     B = rotate_stacked(B_l, R)
     B_w = [B[..., c] for c in range(3)]
-    d = [robot.P[:, c] - B_w[c] for c in range(3)]
-    dn2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    nz = dn2 > 0
-    inv_dn = jnp.where(nz, 1.0 / jnp.sqrt(jnp.where(nz, dn2, 1.0)), 1.0)
-    u_w = [dc * inv_dn for dc in d]
+    u_w = unit_components(*(robot.P[:, c] - B_w[c] for c in range(3)))
     jac_w = jacobian_closed_form_components(B_w, u_w)
-    eye = jnp.eye(3, dtype=B.dtype)  # stacked by broadcasting (no concatenation)
-    u, jac = (sum(v[c][..., None] * eye[c] for c in range(3)) for v in (u_w, jac_w))
+    # Stacked by `rotate_stacked` with the identity (a broadcast, no concatenation).
+    eye = jnp.eye(3, dtype=B.dtype)
+    u, jac = (rotate_stacked(v, eye) for v in (u_w, jac_w))
     return length, w, B, u, b, jac
 
 

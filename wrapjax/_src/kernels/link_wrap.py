@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from wrapjax._src.kernels.link_geometry import CableGeometry
-from wrapjax._src.numerics import TWO_PI
+from wrapjax._src.numerics import TWO_PI, unit_components
 
 __all__ = [
     "Transition",
@@ -245,9 +245,4 @@ def cable_kinematics_components(g: CableGeometry, a: jax.Array, lam: jax.Array, 
     sin_ang = jnp.where(wrapped, (y_s * a - lam_f * (x_s * g.t)) * inv_rho2, 0.0)
     B_i = (a * cos_ang, a * sin_ang, b * w)
     d = (g.x - B_i[0], g.y - B_i[1], g.z - B_i[2])
-    # u = d / |d| with one square root and one division (u = 0 where d = 0).
-    dn2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    nz = dn2 > 0
-    inv_dn = jnp.where(nz, 1.0 / jnp.sqrt(jnp.where(nz, dn2, 1.0)), 1.0)
-    u_i = (d[0] * inv_dn, d[1] * inv_dn, d[2] * inv_dn)
-    return length, w, B_i, u_i, b
+    return length, w, B_i, unit_components(*d), b

@@ -120,21 +120,23 @@ def _certify(robot: Robot, R: jax.Array, geom: CableGeometry) -> tuple[Certifica
 def _step_turn_tilt(R: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(turn, tilt), each (T-1,), rad: the angle of the shortest rotation from R[t-1] to R[t]
     about the link axis (theta |k_z|) and across it (theta |k_perp|), see `step_bound`."""
-    # Elementwise sums over the 9 (3) components rather than small dot products, so that XLA
-    # fuses them into one loop: trace(R[t-1]^T R[t]) and (R[t-1]^T R[t])[2, 2].
-    R0, R1 = R[:-1], R[1:]
-    rzz = R0[:, 0, 2] * R1[:, 0, 2] + R0[:, 1, 2] * R1[:, 1, 2] + R0[:, 2, 2] * R1[:, 2, 2]
-    tr = rzz
-    for j in range(2):
-        tr = tr + R0[:, 0, j] * R1[:, 0, j] + R0[:, 1, j] * R1[:, 1, j] + R0[:, 2, j] * R1[:, 2, j]
+    # The diagonal of R[t-1]^T R[t] (the dot products of matching columns) by one reduction,
+    # whose (T-1, 3) result XLA stores once: written as elementwise sums, its cheap terms were
+    # copied into every loop that reads them, each re-reading both rotations.
+    diag = jnp.sum(R[:-1] * R[1:], axis=-2)
+    rzz = diag[:, 2]
+    tr = diag[:, 0] + diag[:, 1] + rzz
     c = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
     theta = acos(c)
     # (R^T R')_zz = cos(theta) + (1 - cos(theta)) k_z^2; tiny steps: take |k_z| = |k_perp| = 1.
     resolved = (1.0 - c) > 1e-9
     kz2 = jnp.clip((rzz - c) / jnp.where(resolved, 1.0 - c, 1.0), 0.0, 1.0)
-    kz = jnp.where(resolved, jnp.sqrt(kz2), 1.0)
-    kperp = jnp.where(resolved, jnp.sqrt(1.0 - kz2), 1.0)
-    return theta * kz, theta * kperp
+    # (theta |k_z|, theta |k_perp|) as one (T-1, 2) array written by one loop (two outputs
+    # would each recompute or re-read the shared angle and division).
+    col = jax.lax.broadcasted_iota(jnp.int32, kz2.shape + (2,), kz2.ndim)
+    k2 = jnp.where(col == 0, kz2[..., None], 1.0 - kz2[..., None])
+    turn_tilt = theta[..., None] * jnp.where(resolved[..., None], jnp.sqrt(k2), 1.0)
+    return turn_tilt[..., 0], turn_tilt[..., 1]
 
 
 def _bounds(robot: Robot, turn, tilt, rho_prev, rho) -> StepBound:

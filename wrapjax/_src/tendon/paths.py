@@ -139,7 +139,15 @@ class _Context:
         self.model = model
         self.batch = batch
         self.plan = frame_plan(model)
-        self.mf = moving_frames(model, q)
+        mf = moving_frames(model, q)
+        if batch:
+            # Batch-last evaluation: the frames are cheap arithmetic that XLA would otherwise
+            # copy into every loop that reads them (each re-reading q); stored once instead.
+            frames, axis, anchor = materialized(
+                (mf.frames, mf.dof_axis, mf.dof_anchor), jnp.reshape(q, (-1,))[0]
+            )
+            mf = mf._replace(frames=frames, dof_axis=axis, dof_anchor=anchor)
+        self.mf = mf
         off_p, off_R = body_offsets(model)
         sb = np.asarray(model.site_body, dtype=np.int64)
         self.site_frame = tuple(self.plan.frame_of[b] for b in model.site_body)
@@ -634,6 +642,10 @@ class _Gathered:
         self.model = model
         self.plan = frame_plan(model)
         pd = poses_and_dofs(model, q)
+        xpos, xmat, axis, anchor = materialized(
+            (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), jnp.reshape(q, (-1,))[0]
+        )
+        pd = pd._replace(xpos=xpos, xmat=xmat, dof_axis=axis, dof_anchor=anchor)
         sb = np.asarray(model.site_body, dtype=np.int64)
         wb = np.asarray(model.wrap_body, dtype=np.int64)
         self.site_frame = np.asarray([self.plan.frame_of[b] for b in sb], np.int64)

@@ -139,14 +139,18 @@ class _Context:
         self.model = model
         self.batch = batch
         self.plan = frame_plan(model)
-        mf = moving_frames(model, q)
         if batch:
-            # Batch-last evaluation: the frames are cheap arithmetic that XLA would otherwise
-            # copy into every loop that reads them (each re-reading q); stored once instead.
-            frames, axis, anchor = materialized(
-                (mf.frames, mf.dof_axis, mf.dof_anchor), jnp.reshape(q, (-1,))[0]
-            )
+            # Batch-last evaluation: XLA:CPU copies cheap arithmetic into every loop that
+            # reads it, so each of the many loops reading a frame component re-evaluated the
+            # chain of frames above it, sines and cosines of the joint angles included. The
+            # joints' sines and cosines are stored once as they are computed, and the finished
+            # frames and dof axes once at the end (`materialized`).
+            ref = jnp.reshape(q, (-1,))[0]
+            mf = moving_frames(model, q, store=lambda x: materialized(x, ref))
+            frames, axis, anchor = materialized((mf.frames, mf.dof_axis, mf.dof_anchor), ref)
             mf = mf._replace(frames=frames, dof_axis=axis, dof_anchor=anchor)
+        else:
+            mf = moving_frames(model, q)
         self.mf = mf
         off_p, off_R = body_offsets(model)
         sb = np.asarray(model.site_body, dtype=np.int64)

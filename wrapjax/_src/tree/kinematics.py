@@ -462,13 +462,17 @@ def _normalize4_c(w, x, y, z):
     )
 
 
-def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
+def moving_frames(model: Model, q: jax.Array, store=None) -> MovingFrames:
     """World poses of the moving frames (`frame_plan`) and the dofs' world axes at q (nq,)
     (batch: vmap, or q (nq, *batch) with the batch axes last: every output component then has
     the batch shape; the tendon paths' batch-last evaluation uses this). MuJoCo's joint
     conventions as in `body_poses`; the dof axes are those of MuJoCo's qvel (ball: the body
     frame after the ball's rotation; free: world linear, then the body frame's angular axes
-    about the body origin)."""
+    about the body origin).
+
+    `store`, if given, is applied to each hinge's (sin, cos) of its angle as they are computed
+    (the identity on values: `compiler.materialized` in the batch-last evaluation, so that
+    every frame below reads them instead of recomputing them)."""
     plan = frame_plan(model)
     off_p, off_R = body_offsets(model)
     dt = model.body_pos.dtype
@@ -512,6 +516,8 @@ def moving_frames(model: Model, q: jax.Array) -> MovingFrames:
             if t == "hinge":
                 th = q[a] - model.qpos0[a]
                 s, co = jnp.sin(th), jnp.cos(th)
+                if store is not None:
+                    s, co = store((s, co))
                 ax = model.jnt_axis[j]
                 K = jnp.stack(
                     [

@@ -646,8 +646,9 @@ class _Gathered:
         self.model = model
         self.plan = frame_plan(model)
         pd = poses_and_dofs(model, q)
+        self.ref = jnp.reshape(q, (-1,))[0]
         xpos, xmat, axis, anchor = materialized(
-            (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), jnp.reshape(q, (-1,))[0]
+            (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), self.ref
         )
         pd = pd._replace(xpos=xpos, xmat=xmat, dof_axis=axis, dof_anchor=anchor)
         sb = np.asarray(model.site_body, dtype=np.int64)
@@ -698,6 +699,7 @@ def _wrap_arrays(g: _Gathered, state: WrapSegmentState | None, want_path: bool =
             st = mod.memoryless_state(
                 sgr(p0), sgr(p1), sgr(radius), None if side is None else sgr(side)
             )
+            st = materialized(WrapSegmentState(*st), g.ref)
         else:
             st = WrapSegmentState(*[f[i] for f in state])
         st_parts.append(WrapSegmentState(*st))
@@ -818,6 +820,7 @@ def _evaluate_gathered(model: Model, q: jax.Array, state, jacobian: bool) -> Ten
     pts = jnp.concatenate(pts)
     xs, xe = pts[start], pts[end]
     u = _unit_rows(xe - xs)
+    xs, xe, u = materialized((xs, xe, u), g.ref)
     # Only the (piece, dof) pairs that `sign` marks contribute (myolegs: 544 of 142 x 28): each
     # pair's u . J_d(x) is computed once, on the pair's end point x (its end when the dof moves
     # only the end, its start when only the start): rotation dof d: u . (a_d x (x - c_d)) =
@@ -840,6 +843,9 @@ def _evaluate_gathered(model: Model, q: jax.Array, state, jacobian: bool) -> Ten
         on = jnp.ones(start.shape, bool)
     val = jnp.where(jnp.asarray(np.asarray(g.dof_rot)[pair_d]), ang, lin)
     val = jnp.where(on[pair_p], val * (jnp.asarray(pair_s, dt) * w[pair_p]), 0.0)
+    # Stored before the sums: fused into the gathers, each pair's arithmetic was evaluated
+    # once per entry of ten_J that reads it (myolegs: 36 % of the time in one loop).
+    val = materialized(val, g.ref)
     J = _gather_sums(val, ten[pair_p] * nv + pair_d, nt * nv).reshape(nt, nv)
     return TendonKinematics(tl, J.astype(dt), st)
 

@@ -145,7 +145,7 @@ class _Context:
             # chain of frames above it, sines and cosines of the joint angles included. The
             # joints' sines and cosines are stored once as they are computed, and the finished
             # frames and dof axes once at the end (`materialized`).
-            ref = jnp.reshape(q, (-1,))[0]
+            self.ref = ref = jnp.reshape(q, (-1,))[0]
             mf = moving_frames(model, q, store=lambda x: materialized(x, ref))
             frames, axis, anchor = materialized((mf.frames, mf.dof_axis, mf.dof_anchor), ref)
             mf = mf._replace(frames=frames, dof_axis=axis, dof_anchor=anchor)
@@ -307,6 +307,10 @@ def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path
                 jax.lax.stop_gradient(radius),
                 None if side is None else jax.lax.stop_gradient(side),
             )
+            if b:
+                # Stored once: the side choice is cheap arithmetic that XLA would copy into
+                # every loop reading the states (the path kernels, the Jacobian rows).
+                st = materialized(WrapSegmentState(*st), ctx.ref)
         else:
             st = WrapSegmentState(*[_rows([f[k] for k in mem], b) for f in state])
         wp = mod.path(p0, p1, radius, st) if want_path else None
@@ -723,7 +727,7 @@ def _gather_sums(x: jax.Array, ids: np.ndarray, n: int) -> jax.Array:
     order of x, by static gathers: the ids that occur sum their entries through an (m, K)
     index table (K the most entries of one id, padded with a zero entry), then each of the n
     outputs reads its sum or a zero. No scatter, no product with a mostly-zero matrix, and XLA,
-    which fuses x's arithmetic into the gathers, evaluates each entry of x about once."""
+    fuses x's arithmetic into the gathers unless x is stored first (`materialized`)."""
     if not ids.size:
         return jnp.zeros((n,), x.dtype)
     present = np.unique(ids)

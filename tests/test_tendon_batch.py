@@ -115,6 +115,30 @@ def test_empty_batch():
     assert k.jacobian.shape == (0, model.ntendon, model.nv)
 
 
+NO_JOINTS_XML = """<mujoco><worldbody><site name="a" pos="0 0 0"/><site name="b" pos="1 0 0"/>
+<body name="fixed" pos="0 1 0"><geom type="cylinder" size="0.1 0.2" name="c"/>
+<site name="s" pos="0.5 0 0"/><site name="s2" pos="0.5 0 0.4"/></body></worldbody>
+<tendon><spatial name="t"><site site="a"/><site site="b"/><site site="s"/></spatial>
+<spatial name="w"><site site="a"/><geom geom="c"/><site site="s2"/></spatial></tendon></mujoco>"""
+
+
+@pytest.mark.parametrize("gathered", [False, True])
+def test_model_without_joints(monkeypatch, gathered):
+    """nq = nv = 0 (every body welded to the world): MuJoCo's lengths at every pose, a (N,
+    ntendon, 0) Jacobian (the evaluation reads no entry of the empty configurations)."""
+    if gathered:
+        monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
+    m = mujoco.MjModel.from_xml_string(NO_JOINTS_XML)
+    model = wj.load_mjcf(NO_JOINTS_XML)
+    assert (model.nq, model.nv) == (0, 0) and paths._use_gather(model) == gathered
+    Q = jnp.zeros((5, 0))
+    k = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=2))(Q)
+    L_mj, _ = mujoco_tendons(m, np.zeros((5, 0)))
+    np.testing.assert_allclose(np.asarray(k.lengths.length), L_mj, rtol=1e-9, atol=0)
+    assert k.jacobian.shape == (5, 2, 0)
+    _assert_same(k, _vmapped(model, Q), 1e-13)
+
+
 def test_gathered_model_batch_equals_vmap(monkeypatch):
     monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
     m, model, Q = _load("wraps")

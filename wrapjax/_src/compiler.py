@@ -17,11 +17,18 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["materialized"]
+__all__ = ["materialized", "runtime_scalar"]
 
 
 def _flip(a: jax.Array) -> jax.Array:
     return ~a if a.dtype == bool else -a
+
+
+def runtime_scalar(x: jax.Array) -> jax.Array:
+    """A scalar read from the array x at run time, for `materialized`'s `ref`: its first
+    entry, or a zero when x is empty (then nothing depends on run-time values)."""
+    x = jnp.asarray(x)
+    return jnp.reshape(x, (-1,))[0] if x.size else jnp.zeros((), x.dtype)
 
 
 @jax.custom_jvp

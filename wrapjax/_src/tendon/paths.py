@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wrapjax._src.compiler import materialized
+from wrapjax._src.compiler import materialized, runtime_scalar
 from wrapjax._src.kernels.inside import INSIDE_KERNELS
 from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentPath, WrapSegmentState
 from wrapjax._src.numerics import safe_norm_components
@@ -145,7 +145,7 @@ class _Context:
             # chain of frames above it, sines and cosines of the joint angles included. The
             # joints' sines and cosines are stored once as they are computed, and the finished
             # frames and dof axes once at the end (`materialized`).
-            self.ref = ref = jnp.reshape(q, (-1,))[0]
+            self.ref = ref = runtime_scalar(q)
             mf = moving_frames(model, q, store=lambda x: materialized(x, ref))
             frames, axis, anchor = materialized((mf.frames, mf.dof_axis, mf.dof_anchor), ref)
             mf = mf._replace(frames=frames, dof_axis=axis, dof_anchor=anchor)
@@ -524,7 +524,7 @@ def _batch_chunk(model: Model, Q: jax.Array, state) -> TendonKinematics:
         return _batch_vmap(model, Q, state)
     st = None if state is None else WrapSegmentState(*[f.T for f in state])
     k = _evaluate(model, Q.T, st, True, batch=(Q.shape[0],))
-    k = materialized(k, Q[0, 0])
+    k = materialized(k, runtime_scalar(Q))
     return jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), k)
 
 
@@ -650,7 +650,7 @@ class _Gathered:
         self.model = model
         self.plan = frame_plan(model)
         pd = poses_and_dofs(model, q)
-        self.ref = jnp.reshape(q, (-1,))[0]
+        self.ref = runtime_scalar(q)
         xpos, xmat, axis, anchor = materialized(
             (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), self.ref
         )

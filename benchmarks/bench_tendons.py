@@ -10,6 +10,8 @@ memoryless path (independent poses: no history):
 * wrapjax_f32 / wrapjax_f64: jit(`tendon_kinematics_batch`: the memoryless state, the lengths
   and the closed-form Jacobian in one pass, evaluated chunk by chunk with the batch axis last)
   over the N poses, the model's arrays in float32 / float64;
+* wrapjax_f32_sparse: the same with `sparse_jacobian=True`: ten_J as its entries that can be
+  nonzero, (N, nnz) (`tendon_jacobian_entries`), as MuJoCo's own sparse ten_J;
 * wrapjax_f32_vmap: jit(vmap(`tendon_kinematics`)), the single-configuration function vmapped
   (what a user writes without the batch function), float32;
 * mujoco_batch_1t / mujoco_batch_2t: MuJoCo's C engine, `mujoco.batch.Batch(model, nsim=N,
@@ -200,7 +202,7 @@ def mjx_python(arg: str | None) -> tuple[str | None, str | None]:
 # --------------------------------------------------------------------------- cases
 
 
-def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, vmap: bool = False):
+def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, vmap: bool = False, sparse=False):
     """(compiled fn, args, compile_s): lengths and dL/dqvel at every pose, memoryless state
     (`tendon_kinematics_batch`, or with `vmap` jit(vmap(`tendon_kinematics`)))."""
     import jax
@@ -214,7 +216,7 @@ def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, vmap: bool = False):
 
     def batch(model, Q):
         # MuJoCo's memoryless state, the lengths and the closed-form ten_J in one pass.
-        k = wj.tendon_kinematics_batch(model, Q)
+        k = wj.tendon_kinematics_batch(model, Q, sparse_jacobian=sparse)
         return k.lengths.length, k.jacobian
 
     def one(model, q):
@@ -314,9 +316,11 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     cases: dict[str, object] = {}
     compile_s: dict[str, float] = {}
     state_s = state_compile_s(path)
-    for dt, key, vmap in ((jnp.float32, "wrapjax_f32", False), (jnp.float64, "wrapjax_f64", False),
-                          (jnp.float32, "wrapjax_f32_vmap", True)):  # fmt: skip
-        fn, args, tc = wrapjax_case(path, Q, dt, vmap)
+    for dt, key, vmap, sparse in ((jnp.float32, "wrapjax_f32", False, False),
+                                  (jnp.float64, "wrapjax_f64", False, False),
+                                  (jnp.float32, "wrapjax_f32_sparse", False, True),
+                                  (jnp.float32, "wrapjax_f32_vmap", True, False)):  # fmt: skip
+        fn, args, tc = wrapjax_case(path, Q, dt, vmap, sparse)
         cases[key] = lambda fn=fn, args=args: jax.block_until_ready(fn(*args))
         compile_s[key] = tc
     peers = {
@@ -336,8 +340,8 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
             skipped["mjx"] = f"{type(exc).__name__}: {exc}"
     else:
         skipped["mjx"] = mjx_why
-    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_vmap",
-             "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
+    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_sparse",
+             "wrapjax_f32_vmap", "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
     order = list(dict.fromkeys(k for k in order if k in cases or k in peers or k == "mjx"))
     times: dict[str, list[float]] = {k: [] for k in order}
     peak: dict[str, int] = {k: 0 for k in order}
@@ -360,8 +364,14 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     L_mj, J_mj = outs["mujoco_loop_1t"]
     J_mj = _dense_ten_J(m, J_mj)
     agree = {}
-    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_vmap"):
+    import wrapjax as wj
+    from wrapjax.cli.tendons import load_model
+
+    entries = wj.tendon_jacobian_entries(load_model(path))
+    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_sparse", "wrapjax_f32_vmap"):
         L, J = (np.asarray(v, np.float64) for v in outs[k])
+        if k == "wrapjax_f32_sparse":
+            J = np.asarray(entries.dense(J))
         agree[k] = {"max_abs_length": float(np.abs(L - L_mj).max()),
                     "max_abs_jacobian": float(np.abs(J - J_mj).max())}  # fmt: skip
     Lb, Jb = outs["mujoco_batch_2t"]
@@ -393,12 +403,18 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
         "wrapjax_f64_vs_best_mujoco_2t": by["wrapjax_f64"]["poses_per_s"]
         / max(by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")),
     }  # fmt: skip
+    ratios["wrapjax_f32_sparse_vs_best_mujoco_2t"] = by["wrapjax_f32_sparse"]["poses_per_s"] / max(
+        by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")
+    )
     ratios["wrapjax_f32_vmap_vs_mujoco_batch_2t"] = (
         by["wrapjax_f32_vmap"]["poses_per_s"] / by["mujoco_batch_2t"]["poses_per_s"]
     )
     if "mjx" in by:
         ratios["wrapjax_f32_vs_mjx"] = f32 / by["mjx"]["poses_per_s"]
         ratios["wrapjax_f64_vs_mjx"] = by["wrapjax_f64"]["poses_per_s"] / by["mjx"]["poses_per_s"]
+        ratios["wrapjax_f32_sparse_vs_mjx"] = (
+            by["wrapjax_f32_sparse"]["poses_per_s"] / by["mjx"]["poses_per_s"]
+        )
     return {"model": name, "path": str(path), "poses": n, "ntendon": m.ntendon, "nv": m.nv,
             "nq": m.nq, "nbody": m.nbody, "compile_tendon_state_s": state_s, "rows": rows,
             "ratios": ratios, "agreement": agree,

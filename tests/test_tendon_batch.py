@@ -172,9 +172,14 @@ def test_float32_batch_equals_float32_vmap_and_float64():
     np.testing.assert_allclose(J32[rows], J64[rows], rtol=0, atol=2e-6 * np.abs(J64).max())
 
 
-def test_gradient_matches_central_differences():
-    """d/d(site positions, radii, Q) of a weighted sum of lengths and Jacobian entries."""
+@pytest.mark.parametrize("gathered", [False, True])
+def test_gradient_matches_central_differences(monkeypatch, gathered):
+    """d/d(site positions, radii, Q) of a weighted sum of lengths and Jacobian entries, on the
+    unrolled and on the gathered (large-model) path."""
+    if gathered:
+        monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
     _, model, Q = _load("wraps")
+    assert paths._use_gather(model) == gathered
     n = 12
     Q = jnp.asarray(Q[:n])
     st = _vmapped(model, Q).state  # held fixed, as the finite differences must
@@ -204,6 +209,47 @@ def test_gradient_matches_central_differences():
             assert abs(float(np.asarray(g).reshape(-1)[j]) - fd) <= 1e-6 * max(1.0, abs(fd))
 
 
+@pytest.mark.parametrize(
+    "name, gathered", [("wraps", False), ("wraps", True), ("myofinger", False)]
+)
+def test_sparse_jacobian_holds_every_nonzero_entry(monkeypatch, name, gathered):
+    """`sparse_jacobian=True` gives the dense ten_J at `tendon_jacobian_entries`, the dense
+    ten_J is zero elsewhere, and so is MuJoCo's (mj_tendon) at 1000 random poses; the entries
+    lie within MuJoCo's sparsity structure and most are nonzero at some pose (a structural
+    entry can vanish identically, e.g. a dof turning a piece about its own line);
+    `JacobianEntries.dense` inverts it; lanes and padding as the dense path."""
+    if gathered:
+        monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
+    m, model, Q = _load(name)
+    assert paths._use_gather(model) == gathered
+    Q = jnp.asarray(Q)
+    ent = wj.tendon_jacobian_entries(model)
+    assert ent.shape == (model.ntendon, model.nv) and ent.tendon.shape == ent.dof.shape
+    flat = ent.tendon * model.nv + ent.dof
+    assert np.all(np.diff(flat) > 0)  # sorted, no repeats
+    dense = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=300))(Q)
+    sp = jax.jit(
+        lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=300, lanes=2, sparse_jacobian=True)
+    )(Q)
+    J = np.asarray(dense.jacobian)
+    assert sp.jacobian.shape == (N_Q, ent.tendon.size)
+    np.testing.assert_array_equal(np.asarray(sp.jacobian), J[:, ent.tendon, ent.dof])
+    _assert_same(sp.lengths, dense.lengths, 0.0)
+    mask = np.zeros((model.ntendon, model.nv), bool)
+    mask[ent.tendon, ent.dof] = True
+    assert np.all(J[:, ~mask] == 0)
+    _, J_mj = mujoco_tendons(m, np.asarray(Q))
+    assert np.abs(J_mj[:, ~mask]).max(initial=0.0) <= 1e-12
+    # the entries lie within MuJoCo's own sparsity structure of ten_J, and most are nonzero
+    mj = np.zeros_like(mask)
+    for t in range(m.ntendon):
+        a = m.ten_J_rowadr[t]
+        mj[t, m.ten_J_colind[a : a + m.ten_J_rownnz[t]]] = True
+    assert np.all(mj[mask])
+    assert (np.abs(J_mj[:, mask]) > 1e-9).any(axis=0).mean() > 0.9
+    np.testing.assert_array_equal(np.asarray(ent.dense(sp.jacobian)), J)
+
+
 def test_bad_input_is_refused_with_named_errors():
     _, model, Q = _load("wraps")
     Q = jnp.asarray(Q[:4])
@@ -216,6 +262,9 @@ def test_bad_input_is_refused_with_named_errors():
             wj.tendon_kinematics_batch(model, Q, chunk=bad)
         with pytest.raises(ValueError, match="lanes"):
             wj.tendon_kinematics_batch(model, Q, lanes=bad)
+    for bad in (1, "yes", None):
+        with pytest.raises(ValueError, match="sparse_jacobian"):
+            wj.tendon_kinematics_batch(model, Q, sparse_jacobian=bad)
     st = _vmapped(model, Q).state
     with pytest.raises(ValueError, match="state.side"):
         wj.tendon_kinematics_batch(model, Q, st._replace(side=st.side[:3]))

@@ -158,3 +158,35 @@ def test_myolegs_assembled_matches_mujoco(tmp_path):
     assert np.any(np.asarray(k.state.side) != 0)
     tl = paths.tendon_lengths(model, jnp.asarray(Q[1]), WrapSegmentState(*(x[1] for x in st)))
     np.testing.assert_allclose(tl.length, L_ref[1], rtol=1e-9, atol=0)
+
+
+def test_myolegs_batch_matches_mujoco(tmp_path):
+    """`tendon_kinematics_batch` on myolegs (the batch-last gathered evaluation, 4 chunks of a
+    lax.map): MuJoCo's lengths and ten_J at 200 random poses in the joint ranges, the
+    memoryless states of the vmapped single-pose path, and the sparse ten_J at its entries
+    (MuJoCo's ten_J is zero at every other entry)."""
+    path = _legs_xml(str(tmp_path))
+    m = mujoco.MjModel.from_xml_path(path)
+    model = wj.load_mjcf(path)
+    assert paths._use_gather(model)
+    rng = np.random.default_rng(64)
+    Q = np.tile(m.qpos0, (200, 1))
+    for j in range(m.njnt):
+        if m.jnt_limited[j]:
+            Q[:, m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j], 200)
+    L_ref, J_ref = mujoco_tendons(m, Q)
+    f = jax.jit(lambda Q, sparse: wj.tendon_kinematics_batch(
+        model, Q, chunk=64, sparse_jacobian=sparse), static_argnums=1)  # fmt: skip
+    k = f(jnp.asarray(Q), False)
+    np.testing.assert_allclose(k.lengths.length, L_ref, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(k.jacobian, J_ref, rtol=0, atol=1e-9)
+    assert np.asarray(k.lengths.valid).mean() >= 0.95
+    st = jax.jit(jax.vmap(lambda q: wj.tendon_state(model, q)))(jnp.asarray(Q))
+    np.testing.assert_array_equal(np.asarray(st.side), np.asarray(k.state.side))
+    ent = wj.tendon_jacobian_entries(model)
+    sp = f(jnp.asarray(Q), True)
+    assert 0 < ent.tendon.size < model.ntendon * model.nv
+    np.testing.assert_allclose(sp.jacobian, J_ref[:, ent.tendon, ent.dof], rtol=0, atol=1e-9)
+    mask = np.zeros((model.ntendon, model.nv), bool)
+    mask[ent.tendon, ent.dof] = True
+    assert np.abs(J_ref[:, ~mask]).max() <= 1e-12

@@ -21,7 +21,8 @@ Public API (everything else lives in private modules):
   `TendonAnalysis`, `tendon_state_changes`: tendon lengths and moment arms of a `Model` along
   joint trajectories, the carried path next to MuJoCo's memoryless one;
   `tendon_kinematics_batch`, `TendonKinematics`, `TendonLengths`: lengths and ten_J of a
-  `Model` at a batch of independent poses (MuJoCo's memoryless choice, or given states).
+  `Model` at a batch of independent poses (MuJoCo's memoryless choice, or given states);
+  `tendon_jacobian_entries`, `JacobianEntries`: the layout of its sparse ten_J.
 * `plot_lengths`, `plot_configuration`, `plot_workspace`, `plot_tendons`: pictures.
 * `design` (submodule): gradient-based design of anchor points with optax.
 
@@ -107,8 +108,10 @@ from wrapjax._src.tendon.certificate import TendonStepBound as TendonStepBound
 from wrapjax._src.tendon.certificate import TendonStepCertificate as TendonStepCertificate
 from wrapjax._src.tendon.certificate import tendon_step_bound as tendon_step_bound
 from wrapjax._src.tendon.certificate import tendon_step_certificate as tendon_step_certificate
+from wrapjax._src.tendon.paths import JacobianEntries as JacobianEntries
 from wrapjax._src.tendon.paths import TendonKinematics as TendonKinematics
 from wrapjax._src.tendon.paths import TendonLengths as TendonLengths
+from wrapjax._src.tendon.paths import tendon_jacobian_entries as tendon_jacobian_entries
 from wrapjax._src.tendon.paths import tendon_kinematics_batch as tendon_kinematics_batch
 from wrapjax._src.tendon.pose import TendonPoseEstimate as TendonPoseEstimate
 from wrapjax._src.tendon.pose import TendonPoseInputError as TendonPoseInputError
@@ -158,6 +161,7 @@ __all__ = [
     "StateCandidate",
     "StateIdentification",
     "TendonAnalysis",
+    "JacobianEntries",
     "TendonKinematics",
     "TendonLengths",
     "TendonOutput",
@@ -220,6 +224,7 @@ __all__ = [
     "step",
     "structure_matrix",
     "sweep_trajectory",
+    "tendon_jacobian_entries",
     "tendon_kinematics_batch",
     "tendon_pose_from_lengths",
     "tendon_rollout",

@@ -32,12 +32,13 @@ from wrapjax._src.tree.kinematics import (
     frame_compose,
     frame_plan,
     m_tvec,
+    m_vec,
     mat,
-    matTvec,
     matvec,
     moving_frames,
     poses_and_dofs,
     quat_to_mat,
+    v_add,
     v_cross,
     v_dot,
     v_sub,
@@ -46,12 +47,14 @@ from wrapjax._src.tree.kinematics import (
 from wrapjax._src.tree.model import Model
 
 __all__ = [
+    "JacobianEntries",
     "TendonKinematics",
     "TendonLengths",
     "WrapGeometry",
     "memoryless_state_at",
     "memoryless_wrap_state",
     "tendon_jacobian",
+    "tendon_jacobian_entries",
     "tendon_kinematics",
     "tendon_kinematics_batch",
     "tendon_lengths",
@@ -431,6 +434,11 @@ def tendon_kinematics(
 # doubles the compile time, so it is used only when N > chunk.
 BATCH_CHUNK = 8192
 BATCH_LANES = 2
+# The gathered (large-model) path's defaults: myolegs, float32, 10^5 poses, one lane: 1.10 s in
+# one chunk, 1.14 s in chunks of 16384, 0.72-0.77 s of 4096, 0.98 s of 2048, 1.00 s of 1024;
+# two lanes of 4096: 1.07 s (and twice the compile).
+GATHER_CHUNK = 4096
+GATHER_LANES = 1
 
 
 def tendon_kinematics_batch(
@@ -438,8 +446,9 @@ def tendon_kinematics_batch(
     Q: jax.Array,
     state: WrapSegmentState | None = None,
     *,
-    chunk: int = BATCH_CHUNK,
-    lanes: int = BATCH_LANES,
+    chunk: int | None = None,
+    lanes: int | None = None,
+    sparse_jacobian: bool = False,
 ) -> TendonKinematics:
     """`tendon_kinematics` at every configuration of a batch, equal to
     ``jax.vmap(lambda q, s: tendon_kinematics(model, q, s))(Q, state)`` (to rounding), faster.
@@ -451,27 +460,33 @@ def tendon_kinematics_batch(
         state: (N, nwrap) fields, the wrap states to hold fixed, or None for MuJoCo's
             memoryless choice at each pose.
         chunk: at most this many poses are evaluated together (a static int >= 1; memory and
-            cache use grow with it).
+            cache use grow with it). None: `BATCH_CHUNK`, or `GATHER_CHUNK` for a model on
+            the gathered (large-model) path.
         lanes: independent chunks per step (a static int >= 1; XLA runs them concurrently;
-            each adds one copy of the graph to the compile), used when N > chunk.
+            each adds one copy of the graph to the compile), used when N > chunk. None:
+            `BATCH_LANES`, or `GATHER_LANES` on the gathered path.
+        sparse_jacobian: return only ten_J's entries that can be nonzero, (N, nnz) in the
+            order of `tendon_jacobian_entries(model)` (as MuJoCo's sparse ten_J; much less
+            memory for a model with many tendons: myolegs 356 of 80 x 28 entries).
 
     Returns:
         `TendonKinematics` with a leading batch axis on every field: lengths (N, ntendon),
-        jacobian (N, ntendon, nv), state (N, nwrap).
+        jacobian (N, ntendon, nv) (or (N, nnz) with `sparse_jacobian`), state (N, nwrap).
 
     How: the single-configuration graph is evaluated once per chunk with every scalar an
     array of the chunk's poses (batch axis last, so that XLA's loops run over contiguous
     poses), the outputs written row by row and materialised before the final transposes
-    (`compiler.materialized`). Models on the gathered (large-model) path are vmapped (their
-    arrays keep the pose axis first; chunking does not pay there). Differentiable (jvp, grad)
-    in the model's arrays and in Q.
+    (`compiler.materialized`). Models on the gathered (large-model) path are evaluated batch-
+    last as well, on arrays of (entries, poses), with ten_J's possibly nonzero entries carried
+    per chunk and spread into the dense (N, ntendon, nv) once at the end. Differentiable (jvp,
+    grad) in the model's arrays and in Q.
     """
     Q = jnp.asarray(Q)
     if Q.ndim != 2 or Q.shape[1] != model.nq:
         raise ValueError(f"Q: expected shape (N, {model.nq}), got {Q.shape}")
     for name, v in (("chunk", chunk), ("lanes", lanes)):
-        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-            raise ValueError(f"{name}: expected an int >= 1, got {v!r}")
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 1):
+            raise ValueError(f"{name}: expected an int >= 1 or None, got {v!r}")
     n = Q.shape[0]
     if state is not None:
         state = WrapSegmentState(*[jnp.asarray(f) for f in state])
@@ -480,17 +495,71 @@ def tendon_kinematics_batch(
                 raise ValueError(
                     f"state.{name}: expected shape ({n}, {model.nwrap}), got {f.shape}"
                 )
-    return _batch(model, Q, state, chunk, lanes)
+    if not isinstance(sparse_jacobian, bool):
+        raise ValueError(f"sparse_jacobian: expected a bool, got {sparse_jacobian!r}")
+    return _batch(model, Q, state, chunk, lanes, sparse_jacobian)
 
 
-def _batch(model: Model, Q: jax.Array, state, chunk: int, lanes: int) -> TendonKinematics:
-    n = Q.shape[0]
+class JacobianEntries(NamedTuple):
+    """The entries of ten_J that can be nonzero (static, numpy): the layout of
+    `tendon_kinematics_batch(..., sparse_jacobian=True)`'s jacobian (N, nnz).
+
+    Attributes:
+        tendon: (nnz,) int, each entry's tendon (row of ten_J), sorted with `dof`.
+        dof: (nnz,) int, each entry's dof (column of ten_J).
+        shape: (ntendon, nv), the dense ten_J's shape.
+    """
+
+    tendon: np.ndarray
+    dof: np.ndarray
+    shape: tuple[int, int]
+
+    def dense(self, values: jax.Array) -> jax.Array:
+        """(..., ntendon, nv) ten_J from the (..., nnz) entry values (zeros elsewhere)."""
+        values = jnp.asarray(values)
+        nt, nv = self.shape
+        col = np.full(nt * nv, self.tendon.size, np.int64)
+        col[self.tendon * nv + self.dof] = np.arange(self.tendon.size)
+        zero = jnp.zeros((*values.shape[:-1], 1), values.dtype)
+        return jnp.concatenate([values, zero], axis=-1)[..., col].reshape(
+            *values.shape[:-1], nt, nv
+        )
+
+
+def tendon_jacobian_entries(model: Model) -> JacobianEntries:
+    """The `JacobianEntries` of the model: the (tendon, dof) pairs where ten_J can be nonzero
+    (a dof that moves a straight piece's ends differently; a dof moving both ends of every
+    piece of a tendon moves it rigidly and is left out), sorted row-major."""
+    _, present, _ = _jacobian_entries(model)
+    nv = max(model.nv, 1)
+    return JacobianEntries(present // nv, present % nv, (model.ntendon, model.nv))
+
+
+def _batch(model: Model, Q: jax.Array, state, chunk, lanes, sparse: bool) -> TendonKinematics:
     if _use_gather(model):
-        # The gathered path's arrays keep the pose axis first; chunking does not pay there
-        # (myolegs, float32, 10^5 poses: 2.8e4 poses/s chunked in two lanes, 3.9e4 vmapped).
-        return _batch_vmap(model, Q, state)
+        return _batch_gathered(
+            model, Q, state, chunk or GATHER_CHUNK, lanes or GATHER_LANES, sparse
+        )
+    if not sparse:
+        return _chunked(
+            lambda q, s: _batch_chunk(model, q, s),
+            Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES,
+        )  # fmt: skip
+    _, present, _ = _jacobian_entries(model)
+
+    def fn(q, s):
+        k = _batch_chunk(model, q, s)
+        return k._replace(jacobian=k.jacobian.reshape(q.shape[0], -1)[:, present])
+
+    return _chunked(fn, Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES)
+
+
+def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int):
+    """fn(Qc, state_c) (outputs with a leading pose axis) over the chunks of at most `chunk`
+    poses of Q, `lanes` chunks per step of a lax.map, the outputs concatenated."""
+    n = Q.shape[0]
     if n <= chunk:
-        return _batch_chunk(model, Q, state)
+        return fn(Q, state)
     lanes = min(lanes, -(-n // chunk))
     steps = -(-n // (lanes * chunk))
     c = -(-n // (lanes * steps))  # the chunk actually used: the padding stays below lanes * steps
@@ -503,9 +572,7 @@ def _batch(model: Model, Q: jax.Array, state, chunk: int, lanes: int) -> TendonK
     def step(a):
         qs, st = a
         outs = [
-            _batch_chunk(
-                model, qs[i], None if st is None else WrapSegmentState(*[f[i] for f in st])
-            )
+            fn(qs[i], None if st is None else WrapSegmentState(*[f[i] for f in st]))
             for i in range(lanes)
         ]
         return jax.tree_util.tree_map(lambda *ys: jnp.stack(ys), *outs)
@@ -544,7 +611,7 @@ def _evaluate(
     if q.shape != (model.nq, *batch):
         raise ValueError(f"q: expected shape {(model.nq, *batch)}, got {q.shape}")
     if _use_gather(model):
-        return _evaluate_gathered(model, q, state, jacobian)
+        return _evaluate_gathered(model, q, state, jacobian, batch)
     ctx = _Context(model, q, batch)
     dt = model.body_pos.dtype
     nt, nv = model.ntendon, model.nv
@@ -641,32 +708,121 @@ def _use_gather(model: Model) -> bool:
     return len(model.straight_segments) + len(model.wrap_segments) >= GATHER_MIN_PIECES
 
 
-class _Gathered:
-    """Array form of `_Context`: the world positions of every site (nsite, 3) and world frames
-    of every surface (centres (nsurf, 3), rotations (nsurf, 3, 3)) from the vectorised body
-    poses, the dofs' world axes (nv, 3) and anchors (nv, 3)."""
+def _col(x, batch: tuple[int, ...]) -> jax.Array:
+    """A per-entry (k,) array shaped (k, 1, ...) to broadcast against (k, *batch)."""
+    x = jnp.asarray(x)
+    return jnp.reshape(x, x.shape + (1,) * len(batch))
 
-    def __init__(self, model: Model, q: jax.Array):
-        self.model = model
-        self.plan = frame_plan(model)
-        pd = poses_and_dofs(model, q)
-        self.ref = runtime_scalar(q)
-        xpos, xmat, axis, anchor = materialized(
-            (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), self.ref
-        )
-        pd = pd._replace(xpos=xpos, xmat=xmat, dof_axis=axis, dof_anchor=anchor)
+
+def _take(v, idx: np.ndarray):
+    """The static rows idx of every component array of v (a component tuple, or nested)."""
+    return jax.tree_util.tree_map(lambda c: c[idx], v)
+
+
+def _frame_points(Fp, FR, frame_of: np.ndarray, loc: jax.Array, batch, point: bool = True):
+    """World components ((k, *batch) each) of k points (point=False: directions) with local
+    coordinates loc (k, 3) in their frames frame_of (k,) (static), from the frames' stacked
+    components Fp, FR ((nframe, *batch) each): per run of entries on one frame, the frame's
+    rows broadcast against the run's coordinates, written into the run's rows (`_blocks`)."""
+    k = frame_of.size
+    starts = np.flatnonzero(np.diff(frame_of, prepend=-1)) if k else np.zeros(0, np.int64)
+    ends = np.append(starts[1:], k).astype(np.int64)
+    out = []
+    for i in range(3):
+        parts = []
+        for a, b in zip(starts, ends, strict=True):
+            f = int(frame_of[a])
+            x = sum(FR[i][j][f] * _col(loc[a:b, j], batch) for j in range(3))
+            parts.append((int(a), x + Fp[i][f] if point else x))
+        out.append(_blocks(parts, (k, *batch), loc.dtype))
+    return tuple(out)
+
+
+def _blocks(parts, shape: tuple[int, ...], dtype) -> jax.Array:
+    """An array of `shape` from its row blocks [(first row, (rows, *shape[1:]) block)] that
+    cover it, each written in place into a zero buffer (dynamic_update_slice): one contiguous
+    vectorised loop per block, where a concatenation would evaluate every block's expression
+    element by element."""
+    buf = jnp.zeros(shape, dtype)
+    for a, x in parts:
+        x = jnp.broadcast_to(jnp.asarray(x, dtype), (x.shape[0], *shape[1:]))
+        buf = jax.lax.dynamic_update_slice_in_dim(buf, x, a, 0)
+    return buf
+
+
+class _Gathered:
+    """Array form of `_Context`, component by component: vectors are 3-tuples and rotations
+    3 x 3 tuples (rows) of arrays of shape (k, *batch) (k the entries, batch the trailing
+    batch axes of the batch-last evaluation, () for one configuration): the world positions
+    of every site `site_w` (k = nsite), the world frames of every surface `surf_c`, `surf_R`
+    (nsurf), the dofs' world axes `dof_axis` and anchors `dof_anchor` (nv; zero anchors for
+    translations); `dof_rot` (nv,) numpy bool.
+
+    One configuration: the body poses vectorised (`poses_and_dofs`: a graph that does not grow
+    with the number of bodies). Batch-last: the moving frames unrolled (`moving_frames`, each
+    component a `batch`-shaped array) and stacked, so that every gather below copies rows of
+    contiguous poses; joint sines, frames and site / surface poses are stored once
+    (`materialized`: XLA:CPU would otherwise recompute them in every loop that reads them).
+    """
+
+    def __init__(self, model: Model, q: jax.Array, batch: tuple[int, ...] = ()):
+        self.model, self.batch = model, batch
+        self.plan = plan = frame_plan(model)
+        self.ref = ref = runtime_scalar(q)
         sb = np.asarray(model.site_body, dtype=np.int64)
         wb = np.asarray(model.wrap_body, dtype=np.int64)
-        self.site_frame = np.asarray([self.plan.frame_of[b] for b in sb], np.int64)
-        self.surf_frame = np.asarray([self.plan.frame_of[b] for b in wb], np.int64)
-        self.site_w = pd.xpos[sb] + matvec(pd.xmat[sb], model.site_pos)
-        self.surf_c = pd.xpos[wb] + matvec(pd.xmat[wb], model.wrap_pos)
-        self.surf_R = _mm(pd.xmat[wb], quat_to_mat(model.wrap_quat))
-        self.dof_rot, self.dof_axis, self.dof_anchor = pd.dof_rot, pd.dof_axis, pd.dof_anchor
+        self.site_frame = np.asarray([plan.frame_of[b] for b in sb], np.int64)
+        self.surf_frame = np.asarray([plan.frame_of[b] for b in wb], np.int64)
+        if not batch:
+            pd = poses_and_dofs(model, q)
+            xpos, xmat, axis, anchor = materialized(
+                (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), ref
+            )
+            self.site_w = vec(xpos[sb] + matvec(xmat[sb], model.site_pos))
+            self.surf_c = vec(xpos[wb] + matvec(xmat[wb], model.wrap_pos))
+            self.surf_R = mat(_mm(xmat[wb], quat_to_mat(model.wrap_quat)))
+            self.dof_axis, self.dof_anchor, self.dof_rot = vec(axis), vec(anchor), pd.dof_rot
+            return
+        dt = model.body_pos.dtype
+        mf = moving_frames(model, q, store=lambda x: materialized(x, ref))
 
-    def sites_in_surfaces(self, s: np.ndarray, g: np.ndarray) -> jax.Array:
-        """(k, 3) local coordinates of the sites s (k,) in the surfaces g (k,)."""
-        return matTvec(self.surf_R[g], self.site_w[s] - self.surf_c[g])
+        def rows(xs):  # (k, *batch) from k components broadcastable to batch
+            return jnp.stack([jnp.broadcast_to(jnp.asarray(x, dt), batch) for x in xs])
+
+        one, zero = jnp.ones((), dt), jnp.zeros((), dt)
+        world = Frame((zero,) * 3, tuple(tuple(one if i == j else zero for j in range(3))
+                                         for i in range(3)))  # fmt: skip
+        F = [world if f is None else f for f in mf.frames]
+        Fp = tuple(rows([f.p[i] for f in F]) for i in range(3))
+        FR = tuple(tuple(rows([f.R[i][j] for f in F]) for j in range(3)) for i in range(3))
+        nv = model.nv
+        if nv:
+            axis = tuple(rows([a[i] for a in mf.dof_axis]) for i in range(3))
+            anchor = tuple(
+                rows([zero if c is None else c[i] for c in mf.dof_anchor]) for i in range(3)
+            )
+        else:
+            axis = anchor = (jnp.zeros((0, *batch), dt),) * 3
+        Fp, FR = materialized((Fp, FR), ref)
+        off_p, off_R = body_offsets(model)
+        site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos)
+        surf_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
+        surf_R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
+        # Sites and surfaces per moving frame (MuJoCo orders sites by body, so each frame's
+        # sites are mostly one run): each frame's block is plain broadcast arithmetic, written
+        # into its rows in place (`_blocks`), no gathers (XLA:CPU's gathers are elementwise).
+        self.site_w = _frame_points(Fp, FR, self.site_frame, site_loc, batch)
+        self.surf_c = _frame_points(Fp, FR, self.surf_frame, surf_p, batch)
+        cols = [_frame_points(Fp, FR, self.surf_frame, surf_R[:, :, k], batch, False)
+                for k in range(3)]  # fmt: skip
+        self.surf_R = tuple(tuple(cols[k][i] for k in range(3)) for i in range(3))
+        self.dof_axis, self.dof_anchor = materialized((axis, anchor), ref)
+        self.dof_rot = np.asarray([k == "rot" for k in mf.dof_kind], bool)
+
+    def sites_in_surfaces(self, s: np.ndarray, g: np.ndarray) -> tuple:
+        """Components ((k, *batch) each) of the local coordinates of the sites s (k,) in the
+        surfaces g (k,)."""
+        return m_tvec(_take(self.surf_R, g), v_sub(_take(self.site_w, s), _take(self.surf_c, g)))
 
 
 def _wrap_indices(model: Model) -> tuple[np.ndarray, ...]:
@@ -685,20 +841,21 @@ def _mm(A: jax.Array, B: jax.Array) -> jax.Array:
 
 
 def _wrap_arrays(g: _Gathered, state: WrapSegmentState | None, want_path: bool = True):
-    """`_wrap_segments_eval` on arrays: the state ((nwrap,) fields, wrap order: the given one
-    or MuJoCo's memoryless choice) and the `WrapSegmentPath` ((nwrap,) / (nwrap, 3) fields, or
-    None), one kernel call per static group (`_groups`, `_KERNELS`)."""
-    model = g.model
+    """`_wrap_segments_eval` on arrays: the state ((nwrap, *batch) fields, wrap order: the
+    given one or MuJoCo's memoryless choice) and the `WrapSegmentPath` ((nwrap, *batch)
+    fields, tangent points as component tuples; or None), one kernel call per static group
+    (`_groups`, `_KERNELS`)."""
+    model, b = g.model, g.batch
     s0, s1, sd, sg = _wrap_indices(model)
     st_parts, wp_parts, order = [], [], []
     for kind, has_side, idx in _groups(model):
         mod = _KERNELS[kind]
         i = np.asarray(idx, np.int64)
-        p0 = g.sites_in_surfaces(s0[i], sg[i])
-        p1 = g.sites_in_surfaces(s1[i], sg[i])
-        radius = model.wrap_radius[sg[i]]
+        p0 = jnp.stack(g.sites_in_surfaces(s0[i], sg[i]), axis=-1)
+        p1 = jnp.stack(g.sites_in_surfaces(s1[i], sg[i]), axis=-1)
+        radius = _col(model.wrap_radius[sg[i]], b)
         if state is None:
-            side = g.sites_in_surfaces(sd[i], sg[i]) if has_side else None
+            side = jnp.stack(g.sites_in_surfaces(sd[i], sg[i]), axis=-1) if has_side else None
             sgr = jax.lax.stop_gradient
             st = mod.memoryless_state(
                 sgr(p0), sgr(p1), sgr(radius), None if side is None else sgr(side)
@@ -708,7 +865,10 @@ def _wrap_arrays(g: _Gathered, state: WrapSegmentState | None, want_path: bool =
             st = WrapSegmentState(*[f[i] for f in state])
         st_parts.append(WrapSegmentState(*st))
         if want_path:
-            wp_parts.append(WrapSegmentPath(*mod.path(p0, p1, radius, st)))
+            wp = mod.path(p0, p1, radius, st)
+            wp_parts.append(
+                WrapSegmentPath(wp.length, vec(wp.tangent0), vec(wp.tangent1), wp.angle, wp.valid)
+            )
         order.append(i)
     inv = np.argsort(np.concatenate(order))
 
@@ -723,13 +883,14 @@ def _wrap_arrays(g: _Gathered, state: WrapSegmentState | None, want_path: bool =
 
 
 def _gather_sums(x: jax.Array, ids: np.ndarray, n: int) -> jax.Array:
-    """(n,) sums of the entries of x (k,) per static id (k,) in [0, n) (0 where none), in the
-    order of x, by static gathers: the ids that occur sum their entries through an (m, K)
-    index table (K the most entries of one id, padded with a zero entry), then each of the n
-    outputs reads its sum or a zero. No scatter, no product with a mostly-zero matrix, and XLA,
-    fuses x's arithmetic into the gathers unless x is stored first (`materialized`)."""
+    """(n, *batch) sums of the entries of x (k, *batch) per static id (k,) in [0, n) (0 where
+    none), in the order of x, by static gathers: the ids that occur sum their entries through
+    an (m, K) index table (K the most entries of one id, padded with a zero entry), then each
+    of the n outputs reads its sum or a zero. No scatter, no product with a mostly-zero
+    matrix, and XLA fuses x's arithmetic into the gathers unless x is stored first
+    (`materialized`)."""
     if not ids.size:
-        return jnp.zeros((n,), x.dtype)
+        return jnp.zeros((n, *x.shape[1:]), x.dtype)
     present = np.unique(ids)
     row = np.full(n, present.size, np.int64)
     row[present] = np.arange(present.size)
@@ -739,33 +900,29 @@ def _gather_sums(x: jax.Array, ids: np.ndarray, n: int) -> jax.Array:
     for k, i in enumerate(row[ids]):
         table[i, fill[i]] = k
         fill[i] += 1
-    zero = jnp.zeros((1,), x.dtype)
-    sums = jnp.sum(jnp.concatenate([x, zero])[table], axis=-1)
+    zero = jnp.zeros((1, *x.shape[1:]), x.dtype)
+    sums = jnp.sum(jnp.concatenate([x, zero])[table], axis=1)
     return jnp.concatenate([sums, zero])[row]
 
 
-def _unit_rows(d: jax.Array) -> jax.Array:
-    """d / |d| per row of (k, 3) d (0 where d = 0, finite gradients)."""
-    n = safe_norm_components(d[:, 0], d[:, 1], d[:, 2])
-    nz = n > 0
-    return d * jnp.where(nz, 1.0 / jnp.where(nz, n, 1.0), 0.0)[:, None]
-
-
-def _piece_plan(model: Model, g: _Gathered):
+def _piece_plan(model: Model):
     """Static plan of the Jacobian's pieces (numpy): per piece its start and end point (index
     into [sites; tangent points 0; tangent points 1]), tendon, divisor index (into [straight
     divisors; wrap divisors]), activity (0 always, 1 when its wrap segment is straight, 2 when
     wrapped) and wrap segment, and the masks (npiece, nv) of the dofs that move only its end
     (+1) or only its start (-1)."""
     ns, nsite, nw = len(model.straight_segments), model.nsite, len(model.wrap_segments)
-    dofs = g.plan.dofs
+    plan = frame_plan(model)
+    dofs = plan.dofs
+    site_frame = [plan.frame_of[b] for b in model.site_body]
+    surf_frame = [plan.frame_of[b] for b in model.wrap_body]
     rows = []  # (start, fs, end, fe, tendon, div, act, wrap)
     for k, s in enumerate(model.straight_segments):
-        rows.append((s.site0, g.site_frame[s.site0], s.site1, g.site_frame[s.site1], s.tendon,
+        rows.append((s.site0, site_frame[s.site0], s.site1, site_frame[s.site1], s.tendon,
                      k, 0, 0))  # fmt: skip
     for k, w in enumerate(model.wrap_segments):
-        f0, f1 = g.site_frame[w.site0], g.site_frame[w.site1]
-        fg = g.surf_frame[w.surface]
+        f0, f1 = site_frame[w.site0], site_frame[w.site1]
+        fg = surf_frame[w.surface]
         rows.append((w.site0, f0, w.site1, f1, w.tendon, ns + k, 1, k))
         rows.append((w.site0, f0, nsite + k, fg, w.tendon, ns + k, 2, k))
         rows.append((nsite + nw + k, fg, w.site1, f1, w.tendon, ns + k, 2, k))
@@ -781,8 +938,57 @@ def _piece_plan(model: Model, g: _Gathered):
     return (*cols, sign)
 
 
-def _evaluate_gathered(model: Model, q: jax.Array, state, jacobian: bool) -> TendonKinematics:
-    g = _Gathered(model, q)
+def _jacobian_entries(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Static layout of ten_J's entries on the gathered path: per (piece, dof) pair (the
+    nonzeros of `_piece_plan`'s masks, row-major) its flat entry t * nv + d, the flat entries
+    that can be nonzero (sorted, (m,)), and per flat entry of (ntendon * nv) its index in
+    those (m for an entry that is always zero)."""
+    nt, nv = model.ntendon, model.nv
+    *_, ten, _, _, _, sign = _piece_plan(model)
+    pair_p, pair_d = np.nonzero(sign)
+    ids = ten[pair_p] * nv + pair_d
+    present = np.unique(ids)
+    col = np.full(nt * nv, present.size, np.int64)
+    col[present] = np.arange(present.size)
+    return ids, present, col
+
+
+def _batch_gathered(model: Model, Q: jax.Array, state, chunk: int, lanes: int, sparse: bool):
+    """`tendon_kinematics_batch` on the gathered path: chunks evaluated batch-last (their
+    Jacobian as the (m, c) entries that can be nonzero, `_jacobian_entries`), transposed to
+    poses-first per chunk, and ten_J spread out once at the end (a gather along the last axis,
+    written once: stacking dense per-chunk Jacobians cost a zeroed buffer and a copy of it)."""
+    n = Q.shape[0]
+    _, present, col = _jacobian_entries(model)
+    if n == 0:
+        k = _batch_vmap(model, Q, state)
+        return k._replace(jacobian=k.jacobian.reshape(0, -1)[:, present]) if sparse else k
+
+    def fn(Qc, st):
+        st = None if st is None else WrapSegmentState(*[f.T for f in st])
+        k = _evaluate_gathered(model, Qc.T, st, True, batch=(Qc.shape[0],), entries=True)
+        k = materialized(k, runtime_scalar(Qc))
+        return jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), k)
+
+    k = _chunked(fn, Q, state, chunk, lanes)
+    if sparse:
+        return k
+    E = jnp.concatenate([k.jacobian, jnp.zeros((n, 1), k.jacobian.dtype)], axis=1)
+    return k._replace(jacobian=E[:, col].reshape(n, model.ntendon, model.nv))
+
+
+def _evaluate_gathered(
+    model: Model,
+    q: jax.Array,
+    state,
+    jacobian: bool,
+    batch: tuple[int, ...] = (),
+    entries: bool = False,
+) -> TendonKinematics:
+    """The gathered evaluation at q (nq, *batch) (batch axes last, as `_evaluate`); with
+    `entries` the jacobian field holds only the (m, *batch) entries that can be nonzero
+    (`_jacobian_entries`) instead of (ntendon, nv, *batch)."""
+    g = _Gathered(model, q, batch)
     dt = model.body_pos.dtype
     nt, nv = model.ntendon, model.nv
     ss, ws = model.straight_segments, model.wrap_segments
@@ -790,40 +996,53 @@ def _evaluate_gathered(model: Model, q: jax.Array, state, jacobian: bool) -> Ten
     if ss:
         a = np.asarray([s.site0 for s in ss], np.int64)
         b = np.asarray([s.site1 for s in ss], np.int64)
-        d = g.site_w[b] - g.site_w[a]
-        div = _divisors(model, [s.pulley for s in ss])
-        parts_L.append(safe_norm_components(d[:, 0], d[:, 1], d[:, 2]) / div)
+        d = v_sub(_take(g.site_w, b), _take(g.site_w, a))
+        div = _col(_divisors(model, [s.pulley for s in ss]), batch)
+        parts_L.append(safe_norm_components(*d) / div)
         parts_t.append(np.asarray([s.tendon for s in ss], np.int64))
-    valid = jnp.ones((nt,), bool)
+    valid = jnp.ones((nt, *batch), bool)
     if ws:
         st, wp = _wrap_arrays(g, state)
-        divw = _divisors(model, [w.pulley for w in ws])
+        divw = _col(_divisors(model, [w.pulley for w in ws]), batch)
         parts_L.append(wp.length / divw)
         tw = np.asarray([w.tendon for w in ws], np.int64)
         parts_t.append(tw)
         valid = _gather_sums((~wp.valid).astype(dt), tw, nt) == 0
         tl_w = (wp.length, wp.angle, wp.valid)
     else:
-        st, z = _empty_state(dt), jnp.zeros((0,), dt)
-        tl_w = (z, z, jnp.zeros((0,), bool))
+        st, z = _empty_state(dt, batch), jnp.zeros((0, *batch), dt)
+        tl_w = (z, z, jnp.zeros((0, *batch), bool))
     if parts_L:
-        L = _gather_sums(jnp.concatenate(parts_L), np.concatenate(parts_t), nt)
+        Lp = jnp.concatenate(parts_L)
+        L = _gather_sums(materialized(Lp, g.ref) if batch else Lp, np.concatenate(parts_t), nt)
     else:
-        L = jnp.zeros((nt,), dt)
+        L = jnp.zeros((nt, *batch), dt)
     tl = TendonLengths(L.astype(dt), valid, *tl_w)
     if not jacobian:
         return TendonKinematics(tl, None, st)
-    start, end, ten, divi, act, wk, sign = _piece_plan(model, g)
+    start, end, ten, divi, act, wk, sign = _piece_plan(model)
+    ids, present, col = _jacobian_entries(model)
     if not (nt and nv and start.size):
-        return TendonKinematics(tl, jnp.zeros((nt, nv), dt), st)
-    pts = [g.site_w]
+        shape = (present.size,) if entries else (nt, nv)
+        return TendonKinematics(tl, jnp.zeros((*shape, *batch), dt), st)
+    nsite = model.nsite
     if ws:
         sg = np.asarray([w.surface for w in ws], np.int64)
-        c, R = g.surf_c[sg], g.surf_R[sg]
-        pts += [c + matvec(R, wp.tangent0), c + matvec(R, wp.tangent1)]
-    pts = jnp.concatenate(pts)
-    xs, xe = pts[start], pts[end]
-    u = _unit_rows(xe - xs)
+        c, R = _take(g.surf_c, sg), _take(g.surf_R, sg)
+        T0, T1 = v_add(c, m_vec(R, wp.tangent0)), v_add(c, m_vec(R, wp.tangent1))
+        tangents = tuple(jnp.concatenate([a, b]) for a, b in zip(T0, T1, strict=True))
+
+    def points(idx):  # rows idx of [sites; tangent points 0; tangent points 1]
+        on_site = idx < nsite
+        x = _take(g.site_w, np.where(on_site, idx, 0))
+        if not ws or on_site.all():
+            return x
+        t = _take(tangents, np.maximum(idx - nsite, 0))
+        m = _col(on_site, batch)
+        return tuple(jnp.where(m, a, b) for a, b in zip(x, t, strict=True))
+
+    xs, xe = points(start), points(end)
+    u = _unit(v_sub(xe, xs))
     xs, xe, u = materialized((xs, xe, u), g.ref)
     # Only the (piece, dof) pairs that `sign` marks contribute (myolegs: 544 of 142 x 28): each
     # pair's u . J_d(x) is computed once, on the pair's end point x (its end when the dof moves
@@ -831,34 +1050,44 @@ def _evaluate_gathered(model: Model, q: jax.Array, state, jacobian: bool) -> Ten
     # (x - c_d) . (u x a_d); translation: u . a_d.
     pair_p, pair_d = np.nonzero(sign)  # sorted by piece, then dof
     pair_s = sign[pair_p, pair_d]
-    A, C = g.dof_axis[pair_d], g.dof_anchor[pair_d]
-    up = u[pair_p]
-    x = jnp.where(jnp.asarray(pair_s > 0)[:, None], xe[pair_p], xs[pair_p])
-    ang = jnp.sum((x - C) * jnp.cross(up, A), axis=-1)
-    lin = jnp.sum(up * A, axis=-1)
+    A, C = _take(g.dof_axis, pair_d), _take(g.dof_anchor, pair_d)
+    up = _take(u, pair_p)
+    m = _col(pair_s > 0, batch)
+    x = tuple(jnp.where(m, e[pair_p], s_[pair_p]) for e, s_ in zip(xe, xs, strict=True))
+    ang = v_dot(v_sub(x, C), v_cross(up, A))
+    lin = v_dot(up, A)
     divs = jnp.concatenate(
         [_divisors(model, [s.pulley for s in ss]), _divisors(model, [w.pulley for w in ws])]
     )
     w = 1.0 / divs[divi]
     if ws:
         is_w = st.side[np.maximum(wk, 0)] != 0
-        on = jnp.where(jnp.asarray(act == 0), True, jnp.where(jnp.asarray(act == 2), is_w, ~is_w))
+        on = jnp.where(_col(act == 0, batch), True, jnp.where(_col(act == 2, batch), is_w, ~is_w))
     else:
-        on = jnp.ones(start.shape, bool)
-    val = jnp.where(jnp.asarray(np.asarray(g.dof_rot)[pair_d]), ang, lin)
-    val = jnp.where(on[pair_p], val * (jnp.asarray(pair_s, dt) * w[pair_p]), 0.0)
+        on = jnp.ones((start.size, *batch), bool)
+    val = jnp.where(_col(np.asarray(g.dof_rot)[pair_d], batch), ang, lin)
+    val = jnp.where(on[pair_p], val * _col(jnp.asarray(pair_s, dt) * w[pair_p], batch), 0.0)
     # Stored before the sums: fused into the gathers, each pair's arithmetic was evaluated
     # once per entry of ten_J that reads it (myolegs: 36 % of the time in one loop).
     val = materialized(val, g.ref)
-    J = _gather_sums(val, ten[pair_p] * nv + pair_d, nt * nv).reshape(nt, nv)
+    # Summed per entry that can be nonzero (myolegs: 356 of 80 x 28), then spread into ten_J
+    # (or, with `entries`, handed over as they are).
+    sums = _gather_sums(val, np.searchsorted(present, ids), present.size)
+    if entries:
+        return TendonKinematics(tl, sums, st)
+    zero = jnp.zeros((1, *batch), dt)
+    J = jnp.concatenate([sums, zero])[col].reshape(nt, nv, *batch)
     return TendonKinematics(tl, J.astype(dt), st)
 
 
 def _wrap_geometry_gathered(g: _Gathered) -> WrapGeometry:
     model = g.model
     s0, s1, sd, sg = _wrap_indices(model)
-    side = g.sites_in_surfaces(np.maximum(sd, 0), sg)
+    side = jnp.stack(g.sites_in_surfaces(np.maximum(sd, 0), sg), axis=-1)
     side = jnp.where(jnp.asarray(sd >= 0)[:, None], side, 0.0)
     return WrapGeometry(
-        g.sites_in_surfaces(s0, sg), g.sites_in_surfaces(s1, sg), side, model.wrap_radius[sg]
+        jnp.stack(g.sites_in_surfaces(s0, sg), axis=-1),
+        jnp.stack(g.sites_in_surfaces(s1, sg), axis=-1),
+        side,
+        model.wrap_radius[sg],
     )

@@ -545,6 +545,8 @@ def moving_frames(model: Model, q: jax.Array, store=None) -> MovingFrames:
                 for i in range(3):
                     kinds[d + i], anchors[d + i] = "rot", anchor
                     axes[d + i] = tuple(F.R[r][i] for r in range(3))
+        if store is not None:
+            F = store(F)
         frames.append(F)
     return MovingFrames(tuple(frames), tuple(kinds), tuple(axes), tuple(anchors))
 

@@ -50,7 +50,7 @@ MODELS = {
 }
 TARGETS = {"vs_mujoco_2t": 3.0, "vs_mjx": 10.0}
 # myolegs (80 tendons, 28 dofs) is assembled from myo-sim's include fragments (no stand-alone
-# file); MuJoCo C and wrapjax only (no MJX row).
+# file).
 ASSEMBLED = {"legs": ("myolegs_assets.xml", "myolegs_chain.xml", "myolegs_tendon.xml")}
 
 
@@ -330,9 +330,7 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
         "mujoco_loop_2t": LoopPeer(m, Q, 2),
     }
     mjx_client, skipped = None, {}
-    if name in ASSEMBLED:
-        skipped["mjx"] = "not run for the assembled models (MuJoCo C and wrapjax only)"
-    elif mjx_py is not None:
+    if mjx_py is not None:
         try:
             mjx_client = MjxClient(mjx_py, path, Q, tmp)
             compile_s["mjx"] = mjx_client.info["compile_s"]

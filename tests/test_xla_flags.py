@@ -91,6 +91,14 @@ def test_myolegs_float32_batch_equals_mujoco_row_by_row(tmp_path):
     rel = np.abs(np.asarray(k.lengths.length, np.float64) - L_ref) / L_ref
     assert ok[780:].mean() > 0.9
     assert rel[ok].max() < 1e-4, rel[ok].max()
+    # the batch-last gathered evaluation (tendon_kinematics_batch), float32 as well
+    kb = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=256))(
+        jnp.asarray(Q, jnp.float32)
+    )
+    okb = np.asarray(kb.lengths.valid)
+    relb = np.abs(np.asarray(kb.lengths.length, np.float64) - L_ref) / L_ref
+    assert okb[780:].mean() > 0.9
+    assert relb[okb].max() < 1e-4, relb[okb].max()
 
 
 def test_a_late_import_warns():

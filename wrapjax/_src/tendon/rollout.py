@@ -26,7 +26,9 @@ import numpy as np
 from wrapjax._src.kernels.surface import WrapSegmentState
 from wrapjax._src.tendon.certificate import certified_ok, tendon_step_certificate
 from wrapjax._src.tendon.paths import (
+    _batch_vmap,
     _dispatch,
+    _use_gather,
     memoryless_state_at,
     tendon_kinematics_batch,
     wrap_geometry,
@@ -178,8 +180,13 @@ def tendon_rollout(
     states = states._replace(ok=states.ok & cert)
     state_T = state_T._replace(ok=state_T.ok & cert[-1])
 
-    # Lengths and Jacobian in one pass, the batch of samples evaluated together.
-    k = tendon_kinematics_batch(model, Q, states)
+    # Lengths and Jacobian in one pass, the batch of samples evaluated together (a large model:
+    # vmapped, whose graph compiles in half the time of the batch-last one: myolegs, 41
+    # samples, float64, the whole rollout 12 s against 20 s).
+    if _use_gather(model):
+        k = _batch_vmap(model, Q, states)
+    else:
+        k = tendon_kinematics_batch(model, Q, states)
     tl, J = k.lengths, k.jacobian
     ok = jnp.ones(tl.length.shape, jnp.int32)
     if model.nwrap:

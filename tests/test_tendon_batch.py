@@ -248,6 +248,8 @@ def test_sparse_jacobian_holds_every_nonzero_entry(monkeypatch, name, gathered):
     assert np.all(mj[mask])
     assert (np.abs(J_mj[:, mask]) > 1e-9).any(axis=0).mean() > 0.9
     np.testing.assert_array_equal(np.asarray(ent.dense(sp.jacobian)), J)
+    with pytest.raises(ValueError, match="values: expected shape"):
+        ent.dense(sp.jacobian[:, :-1])
 
 
 def test_bad_input_is_refused_with_named_errors():

@@ -517,6 +517,10 @@ class JacobianEntries(NamedTuple):
     def dense(self, values: jax.Array) -> jax.Array:
         """(..., ntendon, nv) ten_J from the (..., nnz) entry values (zeros elsewhere)."""
         values = jnp.asarray(values)
+        if values.ndim < 1 or values.shape[-1] != self.tendon.size:
+            raise ValueError(
+                f"values: expected shape (..., {self.tendon.size}), got {values.shape}"
+            )
         nt, nv = self.shape
         col = np.full(nt * nv, self.tendon.size, np.int64)
         col[self.tendon * nv + self.dof] = np.arange(self.tendon.size)

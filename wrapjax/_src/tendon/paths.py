@@ -744,9 +744,9 @@ def _frame_points(Fp, FR, frame_of: np.ndarray, loc: jax.Array, batch, point: bo
 
 def _blocks(parts, shape: tuple[int, ...], dtype) -> jax.Array:
     """An array of `shape` from its row blocks [(first row, (rows, *shape[1:]) block)] that
-    cover it, each written in place into a zero buffer (dynamic_update_slice): one contiguous
-    vectorised loop per block, where a concatenation would evaluate every block's expression
-    element by element."""
+    cover it, each written into a zero buffer (dynamic_update_slice; XLA:CPU turns the writes
+    into pads and adds). Measured on myolegs' sites: as fast as gathering the frames' rows and
+    storing the result (A/B 0.97-1.0x), without the stored copy."""
     buf = jnp.zeros(shape, dtype)
     for a, x in parts:
         x = jnp.broadcast_to(jnp.asarray(x, dtype), (x.shape[0], *shape[1:]))
@@ -765,8 +765,9 @@ class _Gathered:
     One configuration: the body poses vectorised (`poses_and_dofs`: a graph that does not grow
     with the number of bodies). Batch-last: the moving frames unrolled (`moving_frames`, each
     component a `batch`-shaped array) and stacked, so that every gather below copies rows of
-    contiguous poses; joint sines, frames and site / surface poses are stored once
-    (`materialized`: XLA:CPU would otherwise recompute them in every loop that reads them).
+    contiguous poses; joint sines, frames and dof axes are stored once (`materialized`:
+    XLA:CPU would otherwise recompute them in every loop that reads them), the sites and
+    surfaces computed per run of one frame (`_frame_points`).
     """
 
     def __init__(self, model: Model, q: jax.Array, batch: tuple[int, ...] = ()):
@@ -813,8 +814,8 @@ class _Gathered:
         surf_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
         surf_R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
         # Sites and surfaces per moving frame (MuJoCo orders sites by body, so each frame's
-        # sites are mostly one run): each frame's block is plain broadcast arithmetic, written
-        # into its rows in place (`_blocks`), no gathers (XLA:CPU's gathers are elementwise).
+        # sites are mostly one run): each frame's block is plain broadcast arithmetic, no
+        # gathers (`_blocks`).
         self.site_w = _frame_points(Fp, FR, self.site_frame, site_loc, batch)
         self.surf_c = _frame_points(Fp, FR, self.surf_frame, surf_p, batch)
         cols = [_frame_points(Fp, FR, self.surf_frame, surf_R[:, :, k], batch, False)

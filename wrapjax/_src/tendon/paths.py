@@ -964,7 +964,7 @@ def _batch_gathered(model: Model, Q: jax.Array, state, chunk: int, lanes: int, s
     poses-first per chunk, and ten_J spread out once at the end (a gather along the last axis,
     written once: stacking dense per-chunk Jacobians cost a zeroed buffer and a copy of it)."""
     n = Q.shape[0]
-    _, present, col = _jacobian_entries(model)
+    _, present, _ = _jacobian_entries(model)
     if n == 0:
         k = _batch_vmap(model, Q, state)
         return k._replace(jacobian=k.jacobian.reshape(0, -1)[:, present]) if sparse else k
@@ -978,8 +978,7 @@ def _batch_gathered(model: Model, Q: jax.Array, state, chunk: int, lanes: int, s
     k = _chunked(fn, Q, state, chunk, lanes)
     if sparse:
         return k
-    E = jnp.concatenate([k.jacobian, jnp.zeros((n, 1), k.jacobian.dtype)], axis=1)
-    return k._replace(jacobian=E[:, col].reshape(n, model.ntendon, model.nv))
+    return k._replace(jacobian=tendon_jacobian_entries(model).dense(k.jacobian))
 
 
 def _evaluate_gathered(

@@ -470,9 +470,10 @@ def moving_frames(model: Model, q: jax.Array, store=None) -> MovingFrames:
     frame after the ball's rotation; free: world linear, then the body frame's angular axes
     about the body origin).
 
-    `store`, if given, is applied to each hinge's (sin, cos) of its angle as they are computed
-    (the identity on values: `compiler.materialized` in the batch-last evaluation, so that
-    every frame below reads them instead of recomputing them)."""
+    `store`, if given, is applied to each hinge's (sin, cos) of its angle and to each moving
+    frame as they are computed (the identity on values: `compiler.materialized` in the
+    batch-last evaluation, so that every frame below reads them instead of recomputing them;
+    with the frames stored too, myolegs' batch-last tendon graph compiles in 7 s, not 20 s)."""
     plan = frame_plan(model)
     off_p, off_R = body_offsets(model)
     dt = model.body_pos.dtype

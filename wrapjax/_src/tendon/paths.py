@@ -243,19 +243,16 @@ def _wrap_geometry(ctx: _Context) -> WrapGeometry:
 
 def _rows(xs, batch: tuple[int, ...] = (), dtype=None) -> jax.Array:
     """jnp.stack(xs) of arrays of shape `batch` (None: a row of zeros). With a batch (the
-    batch-last evaluation) the rows are written one by one into a zero buffer (in-place
-    dynamic_update_slice): XLA:CPU then emits one contiguous, vectorised loop per row instead
-    of fusing every row's producer into one element-by-element concatenation loop."""
+    batch-last evaluation) the rows are written one by one into a zero buffer (`_blocks`,
+    in-place dynamic_update_slice): XLA:CPU then emits one contiguous, vectorised loop per row
+    instead of fusing every row's producer into one element-by-element concatenation loop."""
     if dtype is None:
         dtype = next(jnp.asarray(x).dtype for x in xs if x is not None)
     if not batch:
         return jnp.stack([jnp.zeros((), dtype) if x is None else jnp.asarray(x, dtype) for x in xs])
-    buf = jnp.zeros((len(xs), *batch), dtype)
-    for i, x in enumerate(xs):
-        if x is not None:
-            x = jnp.broadcast_to(jnp.asarray(x, dtype), batch)
-            buf = jax.lax.dynamic_update_index_in_dim(buf, x, i, 0)
-    return buf
+    parts = [(i, jnp.broadcast_to(jnp.asarray(x, dtype), batch)[None])
+             for i, x in enumerate(xs) if x is not None]  # fmt: skip
+    return _blocks(parts, (len(xs), *batch), dtype)
 
 
 def _comp_stack(rows, dt, batch: tuple[int, ...] = ()) -> jax.Array:

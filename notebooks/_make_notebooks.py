@@ -499,7 +499,10 @@ def mujoco_tendons(m, Q):
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_tendon(m, d)
-        L[k], M[k] = d.ten_length, -d.ten_J.reshape(m.ntendon, m.nv)
+        L[k] = d.ten_length
+        # ten_J is sparse in mujoco 4 (its rows' structure is in the model): spread it out.
+        mujoco.mju_sparse2dense(M[k], d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        M[k] *= -1
     return L, M
 
 

@@ -190,3 +190,35 @@ def test_myolegs_batch_matches_mujoco(tmp_path):
     mask = np.zeros((model.ntendon, model.nv), bool)
     mask[ent.tendon, ent.dof] = True
     assert np.abs(J_ref[:, ~mask]).max() <= 1e-12
+
+
+def _mujoco_tendon_sites(m) -> np.ndarray:
+    """The sites MuJoCo's spatial tendons read: site wraps and the geom wraps' sidesites."""
+    t = np.asarray(m.wrap_type)
+    site = np.asarray(m.wrap_objid)[t == int(mujoco.mjtWrap.mjWRAP_SITE)]
+    geom = np.isin(t, [int(mujoco.mjtWrap.mjWRAP_SPHERE), int(mujoco.mjtWrap.mjWRAP_CYLINDER)])
+    side = np.asarray(m.wrap_prm)[geom].astype(np.int64)
+    return np.unique(np.concatenate([site, side[side >= 0]]).astype(np.int64))
+
+
+@pytest.mark.parametrize("name", ["tree", "wraps", "legs"])
+def test_gathered_path_computes_the_sites_tendons_read(name, tmp_path):
+    # The gathered path computes the world positions of only the sites that a tendon reads
+    # (myolegs: 324 of 381); the set equals MuJoCo's (its tendons' site wraps and sidesites), and
+    # a site no tendon reads is refused by `sites` rather than read from a wrong row.
+    src = _legs_xml(str(tmp_path)) if name == "legs" else MODELS[name]
+    m = (mujoco.MjModel.from_xml_path if name == "legs" else mujoco.MjModel.from_xml_string)(src)
+    model = wj.load_mjcf(src)
+    used = paths._used_sites(model)
+    np.testing.assert_array_equal(used, _mujoco_tendon_sites(m))
+    g = paths._Gathered(model, jnp.asarray(m.qpos0))
+    assert g.site_w[0].shape == (used.size,)
+    unused = np.setdiff1d(np.arange(m.nsite), used)
+    if name == "legs":
+        assert used.size == 324 and m.nsite == 381
+    if unused.size:
+        with pytest.raises(ValueError, match="read by no tendon"):
+            g.sites(unused[:1])
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    np.testing.assert_allclose(np.stack(g.sites(used), -1), d.site_xpos[used], rtol=0, atol=1e-12)

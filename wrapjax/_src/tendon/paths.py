@@ -755,7 +755,8 @@ class _Gathered:
     """Array form of `_Context`, component by component: vectors are 3-tuples and rotations
     3 x 3 tuples (rows) of arrays of shape (k, *batch) (k the entries, batch the trailing
     batch axes of the batch-last evaluation, () for one configuration): the world positions
-    of every site `site_w` (k = nsite), the world frames of every surface `surf_c`, `surf_R`
+    `site_w` of the sites a tendon reads (`used`, model indices; `sites` reads them by model
+    index), the world frames of every surface `surf_c`, `surf_R`
     (nsurf), the dofs' world axes `dof_axis` and anchors `dof_anchor` (nv; zero anchors for
     translations); `dof_rot` (nv,) numpy bool.
 
@@ -771,7 +772,11 @@ class _Gathered:
         self.model, self.batch = model, batch
         self.plan = plan = frame_plan(model)
         self.ref = ref = runtime_scalar(q)
-        sb = np.asarray(model.site_body, dtype=np.int64)
+        # Only the sites that a tendon reads (myolegs: 324 of 381), rows `site_row`.
+        self.used = used = _used_sites(model)
+        self.site_row = np.full(model.nsite, -1, np.int64)
+        self.site_row[used] = np.arange(used.size)
+        sb = np.asarray(model.site_body, dtype=np.int64)[used]
         wb = np.asarray(model.wrap_body, dtype=np.int64)
         self.site_frame = np.asarray([plan.frame_of[b] for b in sb], np.int64)
         self.surf_frame = np.asarray([plan.frame_of[b] for b in wb], np.int64)
@@ -780,7 +785,7 @@ class _Gathered:
             xpos, xmat, axis, anchor = materialized(
                 (pd.xpos, pd.xmat, pd.dof_axis, pd.dof_anchor), ref
             )
-            self.site_w = vec(xpos[sb] + matvec(xmat[sb], model.site_pos))
+            self.site_w = vec(xpos[sb] + matvec(xmat[sb], model.site_pos[used]))
             self.surf_c = vec(xpos[wb] + matvec(xmat[wb], model.wrap_pos))
             self.surf_R = mat(_mm(xmat[wb], quat_to_mat(model.wrap_quat)))
             self.dof_axis, self.dof_anchor, self.dof_rot = vec(axis), vec(anchor), pd.dof_rot
@@ -807,7 +812,7 @@ class _Gathered:
             axis = anchor = (jnp.zeros((0, *batch), dt),) * 3
         Fp, FR = materialized((Fp, FR), ref)
         off_p, off_R = body_offsets(model)
-        site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos)
+        site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos[used])
         surf_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
         surf_R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
         # Sites and surfaces per moving frame (MuJoCo orders sites by body, so each frame's
@@ -821,10 +826,26 @@ class _Gathered:
         self.dof_axis, self.dof_anchor = materialized((axis, anchor), ref)
         self.dof_rot = np.asarray([k == "rot" for k in mf.dof_kind], bool)
 
+    def sites(self, s: np.ndarray) -> tuple:
+        """World components ((k, *batch) each) of the sites s (k,) (static model indices, each
+        one a tendon reads)."""
+        rows = self.site_row[s]
+        if (rows < 0).any():  # static: a bug here, not bad input
+            raise ValueError(f"sites {np.asarray(s)[rows < 0]} are read by no tendon")
+        return _take(self.site_w, rows)
+
     def sites_in_surfaces(self, s: np.ndarray, g: np.ndarray) -> tuple:
         """Components ((k, *batch) each) of the local coordinates of the sites s (k,) in the
         surfaces g (k,)."""
-        return m_tvec(_take(self.surf_R, g), v_sub(_take(self.site_w, s), _take(self.surf_c, g)))
+        return m_tvec(_take(self.surf_R, g), v_sub(self.sites(s), _take(self.surf_c, g)))
+
+
+def _used_sites(model: Model) -> np.ndarray:
+    """The sites (sorted model indices) that a tendon reads: the ends of straight and wrap
+    segments and the sidesites."""
+    ids = [i for sg in model.straight_segments for i in (sg.site0, sg.site1)]
+    ids += [i for w in model.wrap_segments for i in (w.site0, w.site1, w.sidesite) if i >= 0]
+    return np.unique(np.asarray(ids, np.int64))
 
 
 def _wrap_indices(model: Model) -> tuple[np.ndarray, ...]:
@@ -997,7 +1018,7 @@ def _evaluate_gathered(
     if ss:
         a = np.asarray([s.site0 for s in ss], np.int64)
         b = np.asarray([s.site1 for s in ss], np.int64)
-        d = v_sub(_take(g.site_w, b), _take(g.site_w, a))
+        d = v_sub(g.sites(b), g.sites(a))
         div = _col(_divisors(model, [s.pulley for s in ss]), batch)
         parts_L.append(safe_norm_components(*d) / div)
         parts_t.append(np.asarray([s.tendon for s in ss], np.int64))
@@ -1035,7 +1056,7 @@ def _evaluate_gathered(
 
     def points(idx):  # rows idx of [sites; tangent points 0; tangent points 1]
         on_site = idx < nsite
-        x = _take(g.site_w, np.where(on_site, idx, 0))
+        x = g.sites(np.where(on_site, idx, g.used[0]))
         if not ws or on_site.all():
             return x
         t = _take(tangents, np.maximum(idx - nsite, 0))
@@ -1084,7 +1105,7 @@ def _evaluate_gathered(
 def _wrap_geometry_gathered(g: _Gathered) -> WrapGeometry:
     model = g.model
     s0, s1, sd, sg = _wrap_indices(model)
-    side = jnp.stack(g.sites_in_surfaces(np.maximum(sd, 0), sg), axis=-1)
+    side = jnp.stack(g.sites_in_surfaces(np.where(sd >= 0, sd, s0), sg), axis=-1)
     side = jnp.where(jnp.asarray(sd >= 0)[:, None], side, 0.0)
     return WrapGeometry(
         jnp.stack(g.sites_in_surfaces(s0, sg), axis=-1),

@@ -191,10 +191,10 @@ def mjx_python(arg: str | None) -> tuple[str | None, str | None]:
         from mujoco import mjx  # noqa: F401
     except Exception as exc:  # noqa: BLE001
         return None, (
-            f"MJX not importable here ({type(exc).__name__}: {exc}); mujoco-mjx 4.x needs "
-            f"mujoco-core >= 4.1 (not available for mujoco 4.0.1): give --mjx-python with an "
-            f"interpreter where `from mujoco import mjx` works (mujoco-mjx 3.17.0 does, with "
-            f"mujoco 4.0.1)"
+            f"MJX not importable here ({type(exc).__name__}: {exc}): install mujoco-mjx "
+            f"of this mujoco's version here, or give --mjx-python with an interpreter where "
+            f"`from mujoco import mjx` works (a venv with `pip install mujoco-mjx`: 4.2.0 "
+            f"with mujoco 4.2.0; 3.17.0 with mujoco 4.0.1)"
         )
     return sys.executable, None
 

@@ -23,7 +23,13 @@ import wrapjax as wj
 from tests.mjcf_models import WRAP_XML
 from wrapjax._src.kernels.surface import WrapSegmentState
 from wrapjax._src.tendon import paths
-from wrapjax._src.tree.kinematics import integrate_pos, poses_and_dofs
+from wrapjax._src.tree.kinematics import (
+    body_offsets,
+    frame_plan,
+    integrate_pos,
+    poses_and_dofs,
+    stacked_moving_frames,
+)
 
 MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models")
 MODELS = {"tree": TREE_XML, "wraps": WRAP_XML}
@@ -133,6 +139,36 @@ def test_poses_and_dofs_match_mujoco(name):
                     np.testing.assert_allclose(pd.dof_anchor[a], d.xanchor[j], atol=1e-12)
                 else:
                     assert not pd.dof_rot[a]
+
+
+@pytest.mark.parametrize("name", [*MODELS, "legs"])
+def test_stacked_moving_frames_match_mujoco(name, tmp_path):
+    """The batch-last stacked frames (level by level, the batch path of large models): every
+    body (its frame o its fixed offset) equals MuJoCo's xpos / xmat, and every dof's world
+    axis and anchor equal `poses_and_dofs` (checked against MuJoCo above), at 20 random q
+    evaluated as one (nq, 20) batch-last array."""
+    src = _legs_xml(str(tmp_path)) if name == "legs" else MODELS[name]
+    load = mujoco.MjModel.from_xml_path if name == "legs" else mujoco.MjModel.from_xml_string
+    m = load(src)
+    model = wj.load_mjcf(src)
+    Q = random_qpos(m, 20, np.random.default_rng(63))
+    sf = jax.jit(lambda q: stacked_moving_frames(model, q))(jnp.asarray(Q).T)
+    plan = frame_plan(model)
+    off_p, off_R = (np.asarray(x) for x in body_offsets(model))
+    P, R = np.asarray(sf.p), np.asarray(sf.R)
+    d = mujoco.MjData(m)
+    for i, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        for b in range(m.nbody):
+            f = plan.frame_of[b]
+            Rf = R[:, :, f, i]
+            np.testing.assert_allclose(P[:, f, i] + Rf @ off_p[b], d.xpos[b], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(Rf @ off_R[b], d.xmat[b].reshape(3, 3), rtol=0, atol=1e-12)
+        pd = poses_and_dofs(model, jnp.asarray(q))
+        np.testing.assert_allclose(sf.dof_axis[:, :, i].T, pd.dof_axis, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sf.dof_anchor[:, :, i].T, pd.dof_anchor, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(sf.dof_rot, pd.dof_rot)
 
 
 def test_myolegs_assembled_matches_mujoco(tmp_path):

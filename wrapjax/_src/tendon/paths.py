@@ -38,6 +38,7 @@ from wrapjax._src.tree.kinematics import (
     moving_frames,
     poses_and_dofs,
     quat_to_mat,
+    stacked_moving_frames,
     v_add,
     v_cross,
     v_dot,
@@ -555,32 +556,60 @@ def _batch(model: Model, Q: jax.Array, state, chunk, lanes, sparse: bool) -> Ten
     return _chunked(fn, Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES)
 
 
+def _chunk_size(c: int, chunk: int) -> int:
+    """The chunk length used for at least c poses a chunk (c <= chunk): c rounded up to 8 times
+    an odd number, or down to the largest such number <= chunk where that is larger (chunk
+    itself when below 8). The batch-last arrays are (entries, c) rows, and
+    rows 8 * odd poses apart keep XLA:CPU's vector loops free of remainders (10^5 myolegs poses
+    in chunks of 1500: 1.13x the time of chunks of 1000) and spread over the cache sets: rows
+    a power of two apart alias (chunks of 1024 or 2048: 1.7x the time of 1000)."""
+    if chunk < 8:
+        return min(c, chunk)
+    a = -(-c // 8)
+    a += 1 - a % 2
+    if 8 * a > chunk:
+        a = chunk // 8
+        a -= 1 - a % 2
+    return 8 * a
+
+
 def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int):
-    """fn(Qc, state_c) (outputs with a leading pose axis) over the chunks of at most `chunk`
-    poses of Q, `lanes` chunks per step of a lax.map, the outputs concatenated."""
+    """fn(Qc, state_c) (outputs with a leading pose axis) over chunks of at most `chunk` poses
+    of Q, `lanes` chunks per step of a loop, each chunk's outputs written in place into the
+    (N, ...) outputs. The last chunk starts at N - c (c the chunk length), overlapping the one
+    before it (those poses are evaluated twice and written with the same values): no padded
+    copy of Q, and no copy of the outputs to drop a padding (on myolegs' 142 MB ten_J entries
+    that copy cost 1.25x the time of 10^5 poses)."""
     n = Q.shape[0]
     if n <= chunk:
         return fn(Q, state)
     lanes = min(lanes, -(-n // chunk))
     steps = -(-n // (lanes * chunk))
-    c = -(-n // (lanes * steps))  # the chunk actually used: the padding stays below lanes * steps
-    pad = steps * lanes * c - n  # repeats of the last pose, dropped after
+    c = _chunk_size(-(-n // (lanes * steps)), chunk)
+    steps = -(-n // (lanes * c))
 
-    def split(x):
-        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
-        return x.reshape(steps, lanes, c, *x.shape[1:])
+    def part(x, start):
+        return jax.lax.dynamic_slice_in_dim(x, start, c, axis=0)
 
-    def step(a):
-        qs, st = a
-        outs = [
-            fn(qs[i], None if st is None else WrapSegmentState(*[f[i] for f in st]))
-            for i in range(lanes)
-        ]
-        return jax.tree_util.tree_map(lambda *ys: jnp.stack(ys), *outs)
+    def chunk_at(start):
+        st = None if state is None else WrapSegmentState(*[part(f, start) for f in state])
+        return fn(part(Q, start), st)
 
-    xs = (split(Q), None if state is None else WrapSegmentState(*map(split, state)))
-    out = jax.lax.map(step, xs)
-    return jax.tree_util.tree_map(lambda y: y.reshape(steps * lanes * c, *y.shape[3:])[:n], out)
+    shapes = jax.eval_shape(chunk_at, 0)
+    init = jax.tree_util.tree_map(lambda y: jnp.zeros((n, *y.shape[1:]), y.dtype), shapes)
+
+    def step(i, out):
+        for lane in range(lanes):
+            start = jnp.minimum((i * lanes + lane) * c, n - c)
+            y = chunk_at(start)
+            out = jax.tree_util.tree_map(
+                lambda o, v, start=start: jax.lax.dynamic_update_slice_in_dim(o, v, start, 0),
+                out,
+                y,
+            )
+        return out
+
+    return jax.lax.fori_loop(0, steps, step, init)
 
 
 def _batch_vmap(model: Model, Q: jax.Array, state) -> TendonKinematics:
@@ -790,27 +819,10 @@ class _Gathered:
             self.surf_R = mat(_mm(xmat[wb], quat_to_mat(model.wrap_quat)))
             self.dof_axis, self.dof_anchor, self.dof_rot = vec(axis), vec(anchor), pd.dof_rot
             return
-        dt = model.body_pos.dtype
-        mf = moving_frames(model, q, store=lambda x: materialized(x, ref))
-
-        def rows(xs):  # (k, *batch) from k components broadcastable to batch
-            return jnp.stack([jnp.broadcast_to(jnp.asarray(x, dt), batch) for x in xs])
-
-        one, zero = jnp.ones((), dt), jnp.zeros((), dt)
-        world = Frame((zero,) * 3, tuple(tuple(one if i == j else zero for j in range(3))
-                                         for i in range(3)))  # fmt: skip
-        F = [world if f is None else f for f in mf.frames]
-        Fp = tuple(rows([f.p[i] for f in F]) for i in range(3))
-        FR = tuple(tuple(rows([f.R[i][j] for f in F]) for j in range(3)) for i in range(3))
-        nv = model.nv
-        if nv:
-            axis = tuple(rows([a[i] for a in mf.dof_axis]) for i in range(3))
-            anchor = tuple(
-                rows([zero if c is None else c[i] for c in mf.dof_anchor]) for i in range(3)
-            )
-        else:
-            axis = anchor = (jnp.zeros((0, *batch), dt),) * 3
-        Fp, FR = materialized((Fp, FR), ref)
+        sf = stacked_moving_frames(model, q, store=lambda x: materialized(x, ref))
+        P, R, axis, anchor = materialized((sf.p, sf.R, sf.dof_axis, sf.dof_anchor), ref)
+        Fp = tuple(P[i] for i in range(3))
+        FR = tuple(tuple(R[i, j] for j in range(3)) for i in range(3))
         off_p, off_R = body_offsets(model)
         site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos[used])
         surf_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
@@ -823,8 +835,9 @@ class _Gathered:
         cols = [_frame_points(Fp, FR, self.surf_frame, surf_R[:, :, k], batch, False)
                 for k in range(3)]  # fmt: skip
         self.surf_R = tuple(tuple(cols[k][i] for k in range(3)) for i in range(3))
-        self.dof_axis, self.dof_anchor = materialized((axis, anchor), ref)
-        self.dof_rot = np.asarray([k == "rot" for k in mf.dof_kind], bool)
+        self.dof_axis = tuple(axis[i] for i in range(3))
+        self.dof_anchor = tuple(anchor[i] for i in range(3))
+        self.dof_rot = sf.dof_rot
 
     def sites(self, s: np.ndarray) -> tuple:
         """World components ((k, *batch) each) of the sites s (k,) (static model indices, each

@@ -681,3 +681,233 @@ def _world_transforms_partial(model: Model, q: jax.Array):
         xquat = _normalize4(xquat)
         anc = anc[anc]
     return xpos, xquat, partial
+
+
+# --------------------------------------------------------------------------------------------
+# Stacked moving frames (the batch-last gathered tendon evaluation of large models, issue 9):
+# `moving_frames`' values as a few arrays, computed level by level down the tree of moving
+# frames, every frame of a level (and every joint slot of their bodies) at once. The unrolled
+# `moving_frames` is one small loop per component, joint and frame (myolegs: ~370 loops per
+# chunk of poses, plus ~200 to stack them); this is a few dozen loops over (k, *batch) rows.
+
+
+class StackedFrames(NamedTuple):
+    """World poses of the moving frames (`frame_plan`) and the dofs' world axes at q
+    (nq, *batch), batch axes last, components first (the values of `moving_frames`).
+
+    Attributes:
+        p: (3, nframe, *batch) frame origins, world frame (frame 0: the world, zeros).
+        R: (3, 3, nframe, *batch) frame-to-world rotations (frame 0: the identity).
+        dof_axis: (3, nv, *batch) world unit axis of each dof.
+        dof_anchor: (3, nv, *batch) a world point on each rotation dof's axis (zeros for
+            translations).
+        dof_rot: (nv,) numpy bool, the dof is a rotation.
+    """
+
+    p: jax.Array
+    R: jax.Array
+    dof_axis: jax.Array
+    dof_anchor: jax.Array
+    dof_rot: np.ndarray
+
+
+def _cols(x: jax.Array, nb: int) -> jax.Array:
+    """A (..., k) array shaped (..., k, 1, ...) to broadcast against (..., k, *batch)."""
+    return jnp.reshape(x, x.shape + (1,) * nb)
+
+
+def _s_compose(p, R, p2, R2):
+    """(p, R) o (p2, R2) for stacks p (3, k, ...), R (3, 3, k, ...) (elementwise products over
+    broadcast rows: no reductions, no dot_general)."""
+    pn = p + R[:, 0] * p2[0][None] + R[:, 1] * p2[1][None] + R[:, 2] * p2[2][None]
+    Rn = R[:, 0][:, None] * R2[0][None] + R[:, 1][:, None] * R2[1][None]
+    return pn, Rn + R[:, 2][:, None] * R2[2][None]
+
+
+def _s_apply(p, R, x):
+    """p + R x for stacks p (3, k, ...), R (3, 3, k, ...), x (3, k, ...)."""
+    return p + R[:, 0] * x[0][None] + R[:, 1] * x[1][None] + R[:, 2] * x[2][None]
+
+
+def _s_quat_mat(qc: jax.Array) -> jax.Array:
+    """(3, 3, k, ...) rotations of the (4, k, ...) quaternion components, normalised as
+    MuJoCo's mju_normalize4 (identity for a zero quaternion)."""
+    w, x, y, z = _normalize4_c(qc[0], qc[1], qc[2], qc[3])
+    return jnp.stack([jnp.stack(r) for r in _quat_mat_c(w, x, y, z)])
+
+
+def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFrames:
+    """`moving_frames` at q (nq, *batch) (batch axes last) as a `StackedFrames`, computed on
+    arrays, level by level down the tree of moving frames (a frame's level is one more than
+    its parent frame's): the level's frames from their parents and fixed offsets, then one
+    joint slot at a time, every frame of the level composed with its k-th joint (or the
+    identity). Hinges and slides share one form: R = I + sin(t) K + (1 - cos(t)) K^2 (K the
+    cross-product matrix of the axis), p = c - R c + axis * d (anchor c; t the hinge angle,
+    d the slide offset, the other one 0), so that a slot's joint transforms are arithmetic on
+    the joints' (sin, 1 - cos, offset) rows with per-row constants, whatever the joint types.
+    A dof's axis and anchor are read from its frame after its own joint, as in
+    `moving_frames`.
+
+    `store`, if given, is applied to the joint rows and to every frame stack as computed
+    (`compiler.materialized` in the batch-last evaluation: XLA:CPU would otherwise recompute a
+    frame in every loop that reads it, the whole chain above it included)."""
+    store = store if store is not None else (lambda x: x)
+    plan = frame_plan(model)
+    q = jnp.asarray(q)
+    batch = q.shape[1:]
+    nb = len(batch)
+    dt = model.body_pos.dtype
+    jt = model.jnt_type
+    qadr = np.asarray(model.jnt_qposadr, np.int64)
+    dadr = np.asarray(model.jnt_dofadr, np.int64)
+    off_p, off_R = body_offsets(model)
+    Rb = quat_to_mat(model.body_quat)
+    eye = jnp.eye(3, dtype=dt)
+    nfr = len(plan.frames) + 1
+    nj = model.njnt
+
+    def col(x):  # (..., k) -> (..., k, 1, ...)
+        return _cols(x, nb)
+
+    # Per joint (joint order): sin t, 1 - cos t, d (zeros for other types) -> (3, njnt, *batch).
+    hinge = np.asarray([t == "hinge" for t in jt], bool)
+    slide = np.asarray([t == "slide" for t in jt], bool)
+    qa = q[qadr] - col(model.qpos0[qadr])
+    th = jnp.where(col(jnp.asarray(hinge)), qa, 0.0)
+    rows = store(
+        jnp.stack([jnp.sin(th), 1.0 - jnp.cos(th), jnp.where(col(jnp.asarray(slide)), qa, 0.0)])
+    )
+    ax = model.jnt_axis
+    zero = jnp.zeros(nj, dt)
+    K = jnp.stack(
+        [
+            jnp.stack([zero, -ax[:, 2], ax[:, 1]]),
+            jnp.stack([ax[:, 2], zero, -ax[:, 0]]),
+            jnp.stack([-ax[:, 1], ax[:, 0], zero]),
+        ]
+    )  # (3, 3, njnt)
+    hs = jnp.asarray(hinge | slide, dt)
+    K = K * hs  # ball / free rows: zero (their rotation is set apart)
+    K2 = jnp.einsum("imk,mjk->ijk", K, K)
+    c = model.jnt_pos.T  # (3, njnt)
+    Kc = jnp.einsum("ijk,jk->ik", K, c)
+    K2c = jnp.einsum("ijk,jk->ik", K2, c)
+    slide_ax = ax.T * jnp.asarray(slide, dt)
+    balls = np.flatnonzero(np.asarray([t == "ball" for t in jt], bool))
+    if balls.size:
+        a = qadr[balls]
+        RB = store(_s_quat_mat(q[a[None, :] + np.arange(4)[:, None]]))  # (3, 3, nball, ...)
+        ball_row = np.zeros(nj, np.int64)
+        ball_row[balls] = np.arange(balls.size)
+
+    def joint_transform(js):
+        """(p (3, k, ...), R (3, 3, k, ...)) of the joints js (k,) (-1: the identity)."""
+        on = js >= 0
+        j = np.where(on, js, 0)
+        m = jnp.asarray(on, dt)
+        r = rows[:, j]
+        s_, v_, d_ = r[0][None], r[1][None], r[2][None]
+        Rj = col(eye)[:, :, None] + s_[None] * col(K[:, :, j] * m) + v_[None] * col(K2[:, :, j] * m)
+        pj = -s_ * col(Kc[:, j] * m) - v_ * col(K2c[:, j] * m) + d_ * col(slide_ax[:, j] * m)
+        isb = np.asarray([jt[i] == "ball" for i in j], bool) & on
+        if isb.any():
+            mb = col(jnp.asarray(isb, dt))
+            RBj = RB[:, :, ball_row[j]]
+            Rj = Rj + mb[None, None] * (RBj - col(eye)[:, :, None])
+            cj = col(c[:, j])
+            pj = pj + mb[None] * (cj - _s_apply(jnp.zeros_like(cj), RBj, cj))
+        return pj, Rj
+
+    level = [0] * nfr
+    for k in range(1, nfr):
+        level[k] = level[plan.parent_frame[k - 1]] + 1
+    lv_p = {0: jnp.zeros((3, 1, *batch), dt)}
+    lv_R = {0: jnp.broadcast_to(col(eye)[:, :, None], (3, 3, 1, *batch))}
+    lv_pos = {0: 0}
+    dof_a, dof_c, dof_where = [], [], np.zeros(model.nv, np.int64)
+    dof_rot = np.zeros(model.nv, bool)
+    nrow = 0
+    for lv in range(1, max(level, default=0) + 1):
+        members = [k for k in range(1, nfr) if level[k] == lv]
+        fixed = [k for k in members if jt[plan.joints[k - 1][0]] != "free"]
+        free = [k for k in members if jt[plan.joints[k - 1][0]] == "free"]
+        parts_p, parts_R = [], []
+        if fixed:
+            bodies = np.asarray([plan.frames[k - 1] for k in fixed], np.int64)
+            pb = np.asarray(model.body_parent, np.int64)[bodies]
+            pre_p = off_p[pb] + jnp.einsum("kij,kj->ki", off_R[pb], model.body_pos[bodies])
+            pre_R = jnp.einsum("kij,kjl->kil", off_R[pb], Rb[bodies])
+            pre_p, pre_R = col(pre_p.T), col(jnp.transpose(pre_R, (1, 2, 0)))
+            if lv == 1:
+                F = (pre_p, pre_R)
+            else:
+                par = np.asarray([lv_pos[plan.parent_frame[k - 1]] for k in fixed], np.int64)
+                F = _s_compose(lv_p[lv - 1][:, par], lv_R[lv - 1][:, :, par], pre_p, pre_R)
+            for i in range(max(len(plan.joints[k - 1]) for k in fixed)):
+                js = np.asarray([plan.joints[k - 1][i] if i < len(plan.joints[k - 1]) else -1
+                                 for k in fixed], np.int64)  # fmt: skip
+                F = store(_s_compose(*F, *joint_transform(js)))
+                # Every member's joint at this slot: its axis and anchor in the frame reached.
+                j = np.where(js >= 0, js, 0)
+                anchor = _s_apply(F[0], F[1], col(c[:, j]))
+                axis = _s_apply(jnp.zeros_like(F[0]), F[1], col(ax.T[:, j]))
+                for m, jj in enumerate(js):
+                    if jj < 0:
+                        continue
+                    d = dadr[jj]
+                    if jt[jj] == "ball":  # the frame's columns, about the anchor
+                        for t in range(3):
+                            dof_a.append(F[1][:, t, m])
+                            dof_c.append(anchor[:, m])
+                            dof_where[d + t] = nrow
+                            dof_rot[d + t] = True
+                            nrow += 1
+                    else:
+                        dof_a.append(axis[:, m])
+                        dof_c.append(anchor[:, m])
+                        dof_where[d] = nrow
+                        dof_rot[d] = jt[jj] == "hinge"
+                        nrow += 1
+            parts_p.append(F[0])
+            parts_R.append(F[1])
+        if free:
+            j_ = np.asarray([plan.joints[k - 1][0] for k in free], np.int64)
+            a = qadr[j_]
+            p = q[a[None, :] + np.arange(3)[:, None]]
+            R = _s_quat_mat(q[a[None, :] + 3 + np.arange(4)[:, None]])
+            p, R = store((p, R))
+            for m, jj in enumerate(j_):
+                d = dadr[jj]
+                for t in range(3):
+                    dof_a.append(jnp.broadcast_to(col(eye[:, t]), (3, *batch)))
+                    dof_c.append(jnp.zeros((3, *batch), dt))
+                    dof_where[d + t] = nrow
+                    nrow += 1
+                for t in range(3):
+                    dof_a.append(R[:, t, m])
+                    dof_c.append(p[:, m])
+                    dof_where[d + 3 + t] = nrow
+                    dof_rot[d + 3 + t] = True
+                    nrow += 1
+            parts_p.append(p)
+            parts_R.append(R)
+        lv_p[lv] = jnp.concatenate(parts_p, axis=1) if len(parts_p) > 1 else parts_p[0]
+        lv_R[lv] = jnp.concatenate(parts_R, axis=2) if len(parts_R) > 1 else parts_R[0]
+        for t, k in enumerate(fixed + free):
+            lv_pos[k] = t
+    # Frame order: the levels' stacks concatenated, one static gather.
+    start, off = {}, 0
+    for lv in sorted(lv_p):
+        start[lv] = off
+        off += lv_p[lv].shape[1]
+    at_level = np.asarray([start[level[k]] + lv_pos[k] for k in range(nfr)], np.int64)
+    full = lambda x: jnp.broadcast_to(x, (*x.shape[: x.ndim - nb], *batch))  # noqa: E731
+    P = jnp.concatenate([full(lv_p[lv]) for lv in sorted(lv_p)], axis=1)[:, at_level]
+    R = jnp.concatenate([full(lv_R[lv]) for lv in sorted(lv_R)], axis=2)[:, :, at_level]
+    if model.nv:
+        axis = jnp.stack(dof_a, axis=1)[:, dof_where]
+        anchor = jnp.stack(dof_c, axis=1)[:, dof_where]
+        anchor = jnp.where(col(jnp.asarray(dof_rot))[None], anchor, 0.0)
+    else:
+        axis = anchor = jnp.zeros((3, 0, *batch), dt)
+    return StackedFrames(P, R, axis, anchor, dof_rot)

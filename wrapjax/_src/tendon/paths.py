@@ -432,10 +432,10 @@ def tendon_kinematics(
 # doubles the compile time, so it is used only when N > chunk.
 BATCH_CHUNK = 8192
 BATCH_LANES = 2
-# The gathered (large-model) path's defaults: myolegs, float32, 10^5 poses, one lane: 1.10 s in
-# one chunk, 1.14 s in chunks of 16384, 0.72-0.77 s of 4096, 0.98 s of 2048, 1.00 s of 1024;
-# two lanes of 4096: 1.07 s (and twice the compile).
-GATHER_CHUNK = 4096
+# The gathered (large-model) path's defaults: myolegs, float32 sparse, 10^5 poses, one lane,
+# 2-core AMD EPYC: chunks of 1512 (-> 1496) 342 ms, 1000 360 ms, 2008 1.13x and 2520 1.34x the
+# time of 1512, 4096 (-> 4008) 464 ms; two lanes doubled the compile without a gain.
+GATHER_CHUNK = 1512
 GATHER_LANES = 1
 
 
@@ -752,10 +752,21 @@ def _take(v, idx: np.ndarray):
 def _frame_points(Fp, FR, frame_of: np.ndarray, loc: jax.Array, batch, point: bool = True):
     """World components ((k, *batch) each) of k points (point=False: directions) with local
     coordinates loc (k, 3) in their frames frame_of (k,) (static), from the frames' stacked
-    components Fp, FR ((nframe, *batch) each): per run of entries on one frame, the frame's
-    rows broadcast against the run's coordinates, written into the run's rows (`_blocks`)."""
+    components Fp, FR ((nframe, *batch) each). Where the entries come in long runs on one
+    frame (MuJoCo orders sites by body: myolegs' 324 sites in ~13 runs), per run the frame's
+    rows broadcast against the run's coordinates, written into the run's rows (`_blocks`: no
+    gathers; row gathers of the frames took 1.4x the time of the whole batch); in short runs
+    (myolegs' 36 surfaces), one row gather of the frames per component (a loop per run and
+    component: 1.1x the time)."""
     k = frame_of.size
     starts = np.flatnonzero(np.diff(frame_of, prepend=-1)) if k else np.zeros(0, np.int64)
+    if k < _MIN_RUN * starts.size:
+        f = np.asarray(frame_of, np.int64)
+        out = []
+        for i in range(3):
+            x = sum(FR[i][j][f] * _col(loc[:, j], batch) for j in range(3))
+            out.append(x + Fp[i][f] if point else x)
+        return tuple(out)
     ends = np.append(starts[1:], k).astype(np.int64)
     out = []
     for i in range(3):
@@ -766,6 +777,11 @@ def _frame_points(Fp, FR, frame_of: np.ndarray, loc: jax.Array, batch, point: bo
             parts.append((int(a), x + Fp[i][f] if point else x))
         out.append(_blocks(parts, (k, *batch), loc.dtype))
     return tuple(out)
+
+
+# `_frame_points` writes blocks per run of entries on one frame when the runs are at least
+# this long on average, and gathers the frames' rows otherwise.
+_MIN_RUN = 8
 
 
 def _blocks(parts, shape: tuple[int, ...], dtype) -> jax.Array:

@@ -98,14 +98,28 @@ def test_batch_with_given_states_equals_vmap(evaluated):
     _assert_same(got, ref, 1e-13)
 
 
-@pytest.mark.parametrize("n, chunk, lanes", [(1, 8, 2), (37, 5, 2), (37, 4, 3)])
+@pytest.mark.parametrize("n, chunk, lanes", [(1, 8, 2), (37, 5, 2), (37, 4, 3), (61, 24, 2)])
 def test_chunking_gives_the_same_values(n, chunk, lanes):
-    """One pose; 37 poses in 4 steps of 2 lanes of 5 (3 padded); in 4 steps of 3 lanes of 4
-    (the chunk shrinks to 4 = ceil(37 / 12), 11 padded)."""
+    """One pose; 37 poses in 4 steps of 2 lanes of 5 (the last chunk starts at 32, overlapping
+    the one before); in 4 steps of 3 lanes of 4 (4 = ceil(37 / 12)); 61 poses in 2 steps of 2
+    lanes of 24 (8 x 3), the last two chunks both starting at 37 (overlapping the second)."""
     _, model, Q = _load("wraps")
     Q = jnp.asarray(Q[:n])
     got = jax.jit(lambda Q: wj.tendon_kinematics_batch(model, Q, chunk=chunk, lanes=lanes))(Q)
     _assert_same(got, _vmapped(model, Q), 1e-13)
+
+
+def test_chunk_lengths_are_8_times_odd_within_the_limit():
+    """The chunk used for c poses a chunk under the limit `chunk`: 8 x odd (rows of the
+    batch-last arrays a power of two apart alias in the caches), rounded up where the limit
+    allows and down otherwise; limits below 8 as given."""
+    for c, limit, want in [(4000, 4096, 4008), (1000, 1000, 1000), (1021, 1024, 1016),
+                           (1024, 1024, 1016), (2048, 2048, 2040), (300, 300, 296),
+                           (9, 9, 8), (7, 8, 8), (5, 5, 5), (3, 5, 3)]:  # fmt: skip
+        got = paths._chunk_size(c, limit)
+        assert got == want, (c, limit, got)
+        if limit >= 8:
+            assert got % 8 == 0 and (got // 8) % 2 == 1 and got <= limit
 
 
 def test_empty_batch():

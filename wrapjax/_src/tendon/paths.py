@@ -806,11 +806,11 @@ class _Gathered:
     translations); `dof_rot` (nv,) numpy bool.
 
     One configuration: the body poses vectorised (`poses_and_dofs`: a graph that does not grow
-    with the number of bodies). Batch-last: the moving frames unrolled (`moving_frames`, each
-    component a `batch`-shaped array) and stacked, so that every gather below copies rows of
-    contiguous poses; joint sines, frames and dof axes are stored once (`materialized`:
-    XLA:CPU would otherwise recompute them in every loop that reads them), the sites and
-    surfaces computed per run of one frame (`_frame_points`).
+    with the number of bodies). Batch-last: the moving frames computed level by level on
+    stacked arrays (`stacked_moving_frames`: rows of contiguous poses, so that every gather
+    below copies such rows), joint sines and every frame stack stored once (`materialized`:
+    XLA:CPU would otherwise recompute them in every loop that reads them), the sites per run of
+    one frame and the surfaces by row gathers (`_frame_points`).
     """
 
     def __init__(self, model: Model, q: jax.Array, batch: tuple[int, ...] = ()):

@@ -194,7 +194,7 @@ def test_gradient_matches_central_differences(monkeypatch, gathered):
         monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
     _, model, Q = _load("wraps")
     assert paths._use_gather(model) == gathered
-    n = 12
+    n = 13
     Q = jnp.asarray(Q[:n])
     st = _vmapped(model, Q).state  # held fixed, as the finite differences must
     rng = np.random.default_rng(3)
@@ -203,7 +203,7 @@ def test_gradient_matches_central_differences(monkeypatch, gathered):
 
     def loss(site_pos, radius, Q):
         mdl = _with_leaves(model, site_pos=site_pos, wrap_radius=radius)
-        k = wj.tendon_kinematics_batch(mdl, Q, st, chunk=5, lanes=1)  # 3 chunks, 3 padded
+        k = wj.tendon_kinematics_batch(mdl, Q, st, chunk=5, lanes=1)  # 3 chunks of 5, overlapping
         return jnp.sum(wL * k.lengths.length) + jnp.sum(wJ * k.jacobian)
 
     args = (model.site_pos, model.wrap_radius, Q)

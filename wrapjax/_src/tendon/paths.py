@@ -753,30 +753,33 @@ def _frame_points(Fp, FR, frame_of: np.ndarray, loc: jax.Array, batch, point: bo
     """World components ((k, *batch) each) of k points (point=False: directions) with local
     coordinates loc (k, 3) in their frames frame_of (k,) (static), from the frames' stacked
     components Fp, FR ((nframe, *batch) each). Where the entries come in long runs on one
-    frame (MuJoCo orders sites by body: myolegs' 324 sites in ~13 runs), per run the frame's
+    frame (MuJoCo orders sites by body: myolegs' 324 sites in 11 runs), per run the frame's
     rows broadcast against the run's coordinates, written into the run's rows (`_blocks`: no
     gathers; row gathers of the frames took 1.4x the time of the whole batch); in short runs
-    (myolegs' 36 surfaces), one row gather of the frames per component (a loop per run and
-    component: 1.1x the time)."""
+    (myolegs' 30 surfaces in 14 runs), one row gather of the frames per component (a loop per
+    run and component: 1.1x the time)."""
     k = frame_of.size
     starts = np.flatnonzero(np.diff(frame_of, prepend=-1)) if k else np.zeros(0, np.int64)
+
+    def comp(i, f, rows):  # component i of the points `rows` of loc on the frame rows f
+        x = sum(FR[i][j][f] * _col(loc[rows, j], batch) for j in range(3))
+        return x + Fp[i][f] if point else x
+
     if k < _MIN_RUN * starts.size:
         f = np.asarray(frame_of, np.int64)
-        out = []
-        for i in range(3):
-            x = sum(FR[i][j][f] * _col(loc[:, j], batch) for j in range(3))
-            out.append(x + Fp[i][f] if point else x)
-        return tuple(out)
+        return tuple(comp(i, f, slice(None)) for i in range(3))
     ends = np.append(starts[1:], k).astype(np.int64)
-    out = []
-    for i in range(3):
-        parts = []
-        for a, b in zip(starts, ends, strict=True):
-            f = int(frame_of[a])
-            x = sum(FR[i][j][f] * _col(loc[a:b, j], batch) for j in range(3))
-            parts.append((int(a), x + Fp[i][f] if point else x))
-        out.append(_blocks(parts, (k, *batch), loc.dtype))
-    return tuple(out)
+    return tuple(
+        _blocks(
+            [
+                (int(a), comp(i, int(frame_of[a]), slice(a, b)))
+                for a, b in zip(starts, ends, strict=True)
+            ],
+            (k, *batch),
+            loc.dtype,
+        )
+        for i in range(3)
+    )
 
 
 # `_frame_points` writes blocks per run of entries on one frame when the runs are at least
@@ -843,9 +846,9 @@ class _Gathered:
         site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos[used])
         surf_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
         surf_R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
-        # Sites and surfaces per moving frame (MuJoCo orders sites by body, so each frame's
-        # sites are mostly one run): each frame's block is plain broadcast arithmetic, no
-        # gathers (`_blocks`).
+        # Sites per run of one moving frame (MuJoCo orders sites by body, so each frame's sites
+        # are mostly one run: plain broadcast arithmetic, no gathers), surfaces (short runs) by
+        # row gathers of the frames (`_frame_points`).
         self.site_w = _frame_points(Fp, FR, self.site_frame, site_loc, batch)
         self.surf_c = _frame_points(Fp, FR, self.surf_frame, surf_p, batch)
         cols = [_frame_points(Fp, FR, self.surf_frame, surf_R[:, :, k], batch, False)

@@ -716,17 +716,21 @@ def _cols(x: jax.Array, nb: int) -> jax.Array:
     return jnp.reshape(x, x.shape + (1,) * nb)
 
 
-def _s_compose(p, R, p2, R2):
-    """(p, R) o (p2, R2) for stacks p (3, k, ...), R (3, 3, k, ...) (elementwise products over
-    broadcast rows: no reductions, no dot_general)."""
-    pn = p + R[:, 0] * p2[0][None] + R[:, 1] * p2[1][None] + R[:, 2] * p2[2][None]
-    Rn = R[:, 0][:, None] * R2[0][None] + R[:, 1][:, None] * R2[1][None]
-    return pn, Rn + R[:, 2][:, None] * R2[2][None]
+def _s_rot(R, x):
+    """R x for stacks R (3, 3, k, ...), x (3, k, ...) (elementwise products over broadcast
+    rows: no reductions, no dot_general)."""
+    return R[:, 0] * x[0][None] + R[:, 1] * x[1][None] + R[:, 2] * x[2][None]
 
 
 def _s_apply(p, R, x):
     """p + R x for stacks p (3, k, ...), R (3, 3, k, ...), x (3, k, ...)."""
     return p + R[:, 0] * x[0][None] + R[:, 1] * x[1][None] + R[:, 2] * x[2][None]
+
+
+def _s_compose(p, R, p2, R2):
+    """(p, R) o (p2, R2) for stacks p (3, k, ...), R (3, 3, k, ...)."""
+    Rn = R[:, 0][:, None] * R2[0][None] + R[:, 1][:, None] * R2[1][None]
+    return _s_apply(p, R, p2), Rn + R[:, 2][:, None] * R2[2][None]
 
 
 def _s_quat_mat(qc: jax.Array) -> jax.Array:
@@ -815,7 +819,7 @@ def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFram
             RBj = RB[:, :, ball_row[j]]
             Rj = Rj + mb[None, None] * (RBj - col(eye)[:, :, None])
             cj = col(c[:, j])
-            pj = pj + mb[None] * (cj - _s_apply(jnp.zeros_like(cj), RBj, cj))
+            pj = pj + mb[None] * (cj - _s_rot(RBj, cj))
         return pj, Rj
 
     level = [0] * nfr
@@ -850,7 +854,7 @@ def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFram
                 # Every member's joint at this slot: its axis and anchor in the frame reached.
                 j = np.where(js >= 0, js, 0)
                 anchor = _s_apply(F[0], F[1], col(c[:, j]))
-                axis = _s_apply(jnp.zeros_like(F[0]), F[1], col(ax.T[:, j]))
+                axis = _s_rot(F[1], col(ax.T[:, j]))
                 for m, jj in enumerate(js):
                     if jj < 0:
                         continue

@@ -573,6 +573,26 @@ def _chunk_size(c: int, chunk: int) -> int:
     return 8 * a
 
 
+def _output_buffers(shapes, Q: jax.Array):
+    """(N, ...) buffers for the outputs `shapes` (leading axis the chunk's poses; N = len(Q))
+    of `_chunked`, whose loop overwrites every row: zeros broadcast from the column
+    ``Q[:, :1] * 0`` rather than from a constant. XLA:CPU fills a constant broadcast on one
+    thread before the loop (myolegs' 142 MB of ten_J entries: ~50 ms of first-touch page
+    faults on one core) but splits a loop fusion over Q's rows between its threads (A/B: the
+    whole batch 1.09x faster). Q's values never reach the outputs (NaN rows are overwritten
+    like the others)."""
+    n = Q.shape[0]
+    if Q.ndim != 2 or Q.shape[1] == 0:
+        return jax.tree_util.tree_map(lambda y: jnp.zeros((n, *y.shape[1:]), y.dtype), shapes)
+    column = Q[:, :1] * 0
+
+    def buffer(y):
+        z = column.astype(y.dtype).reshape((n,) + (1,) * (len(y.shape) - 1))
+        return jnp.broadcast_to(z, (n, *y.shape[1:]))
+
+    return jax.tree_util.tree_map(buffer, shapes)
+
+
 def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int):
     """fn(Qc, state_c) (outputs with a leading pose axis) over chunks of at most `chunk` poses
     of Q, `lanes` chunks per step of a loop, each chunk's outputs written in place into the
@@ -595,8 +615,7 @@ def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int):
         st = None if state is None else WrapSegmentState(*[part(f, start) for f in state])
         return fn(part(Q, start), st)
 
-    shapes = jax.eval_shape(chunk_at, 0)
-    init = jax.tree_util.tree_map(lambda y: jnp.zeros((n, *y.shape[1:]), y.dtype), shapes)
+    init = _output_buffers(jax.eval_shape(chunk_at, 0), Q)
 
     def step(i, out):
         for lane in range(lanes):

@@ -7,6 +7,8 @@ discrete states exactly), central finite differences of a loss for the gradient,
 chunking itself (any chunk size and lane count gives the same values).
 """
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -284,3 +286,54 @@ def test_bad_input_is_refused_with_named_errors():
     st = _vmapped(model, Q).state
     with pytest.raises(ValueError, match="state.side"):
         wj.tendon_kinematics_batch(model, Q, st._replace(side=st.side[:3]))
+
+
+@pytest.mark.parametrize(
+    "gathered, sparse, n, chunk",
+    [(False, False, 200, 48), (False, True, 40, 48), (True, False, 40, 48), (True, True, 200, 48)],
+)  # chunked (overlapping chunks) or one chunk
+def test_out_buffers_are_overwritten_and_reused_when_donated(
+    monkeypatch, gathered, sparse, n, chunk
+):
+    """`out=`: the result equals a fresh evaluation exactly (none of out's values, another
+    batch's result, survive), and a donated out is consumed (its buffers reused: jit keeps it
+    and XLA accepts every donation); once each: out not donated, and with a given state."""
+    if gathered:
+        monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
+    _, model, Q = _load("wraps")
+    assert paths._use_gather(model) == gathered
+    Qa, Qb = jnp.asarray(Q[:n]), jnp.asarray(Q[n : 2 * n])
+
+    def f(Q, state=None, out=None):
+        return wj.tendon_kinematics_batch(
+            model, Q, state, chunk=chunk, sparse_jacobian=sparse, out=out
+        )
+
+    fresh = jax.jit(f)
+    prev, want = fresh(Qa), fresh(Qb)
+    donating = jax.jit(lambda Q, out: f(Q, out=out), donate_argnames="out")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*donated buffers were not usable.*")
+        got = donating(Qb, prev)
+    _assert_same(got, want, 0.0)
+    assert all(x.is_deleted() for x in jax.tree_util.tree_leaves(prev))
+    if gathered and sparse:
+        _assert_same(jax.jit(lambda Q, out: f(Q, out=out))(Qa, got), fresh(Qa), 0.0)
+        st = want.state
+        given = jax.jit(lambda Q, s, out: f(Q, s, out=out), donate_argnames="out")(Qa, st, got)
+        _assert_same(given, fresh(Qa, st), 0.0)
+
+
+def test_bad_out_is_refused_with_named_errors():
+    _, model, Q = _load("wraps")
+    Q = jnp.asarray(Q[:4])
+    k = wj.tendon_kinematics_batch(model, Q)
+    with pytest.raises(ValueError, match="out: expected a TendonKinematics"):
+        wj.tendon_kinematics_batch(model, Q, out=tuple(k))
+    with pytest.raises(ValueError, match=r"out.jacobian: expected shape \(4, \d+, \d+\)"):
+        wj.tendon_kinematics_batch(model, Q, out=k._replace(jacobian=k.jacobian[:3]))
+    with pytest.raises(ValueError, match="out.jacobian: expected shape"):
+        wj.tendon_kinematics_batch(model, Q, sparse_jacobian=True, out=k)  # dense, not sparse
+    with pytest.raises(ValueError, match="out.lengths.length: expected shape .* float"):
+        bad = k.lengths._replace(length=k.lengths.length.astype(jnp.int32))
+        wj.tendon_kinematics_batch(model, Q, out=k._replace(lengths=bad))

@@ -447,6 +447,7 @@ def tendon_kinematics_batch(
     chunk: int | None = None,
     lanes: int | None = None,
     sparse_jacobian: bool = False,
+    out: TendonKinematics | None = None,
 ) -> TendonKinematics:
     """`tendon_kinematics` at every configuration of a batch, equal to
     ``jax.vmap(lambda q, s: tendon_kinematics(model, q, s))(Q, state)`` (to rounding), faster.
@@ -466,6 +467,13 @@ def tendon_kinematics_batch(
         sparse_jacobian: return only ten_J's entries that can be nonzero, (N, nnz) in the
             order of `tendon_jacobian_entries(model)` (as MuJoCo's sparse ten_J; much less
             memory for a model with many tendons: myolegs 356 of 80 x 28 entries).
+        out: a result of the same shapes and dtypes (an earlier call's, with the same model,
+            N, ``state`` given or not, and ``sparse_jacobian``) whose memory the outputs
+            reuse: donate it (``jax.jit(f, donate_argnames="out")``) and XLA writes this
+            call's values into its buffers, with no fresh allocation (myolegs, 10^5 poses:
+            174 MB of fresh pages, ~15 % of the call) and no zero fill; its values are never
+            read. Without donation XLA copies it first (slower than None). None: fresh
+            outputs.
 
     Returns:
         `TendonKinematics` with a leading batch axis on every field: lengths (N, ntendon),
@@ -495,7 +503,29 @@ def tendon_kinematics_batch(
                 )
     if not isinstance(sparse_jacobian, bool):
         raise ValueError(f"sparse_jacobian: expected a bool, got {sparse_jacobian!r}")
-    return _batch(model, Q, state, chunk, lanes, sparse_jacobian)
+    if out is not None:
+        _check_out(
+            out, jax.eval_shape(lambda: _batch(model, Q, state, chunk, lanes, sparse_jacobian))
+        )
+    return _batch(model, Q, state, chunk, lanes, sparse_jacobian, out)
+
+
+def _check_out(out, expected: TendonKinematics) -> None:
+    """Refuse an `out` that is not a `TendonKinematics` of the `expected` shapes and dtypes
+    (ValueError naming the field)."""
+    if not isinstance(out, TendonKinematics):
+        raise ValueError(f"out: expected a TendonKinematics or None, got {type(out).__name__}")
+    got = jax.tree_util.tree_leaves_with_path(out)
+    want = jax.tree_util.tree_leaves_with_path(expected)
+    if [k for k, _ in got] != [k for k, _ in want]:
+        raise ValueError(
+            "out: expected the fields of this call's result (same state and sparse_jacobian)"
+        )
+    for (key, x), (_, y) in zip(got, want, strict=True):
+        name = "out." + jax.tree_util.keystr(key, simple=True, separator=".")
+        shape, dtype = getattr(x, "shape", None), getattr(x, "dtype", None)
+        if shape != y.shape or dtype != y.dtype:
+            raise ValueError(f"{name}: expected shape {y.shape} {y.dtype}, got {shape} {dtype}")
 
 
 class JacobianEntries(NamedTuple):
@@ -537,15 +567,15 @@ def tendon_jacobian_entries(model: Model) -> JacobianEntries:
     return JacobianEntries(present // nv, present % nv, (model.ntendon, model.nv))
 
 
-def _batch(model: Model, Q: jax.Array, state, chunk, lanes, sparse: bool) -> TendonKinematics:
+def _batch(model: Model, Q: jax.Array, state, chunk, lanes, sparse: bool, out=None):
     if _use_gather(model):
         return _batch_gathered(
-            model, Q, state, chunk or GATHER_CHUNK, lanes or GATHER_LANES, sparse
+            model, Q, state, chunk or GATHER_CHUNK, lanes or GATHER_LANES, sparse, out
         )
     if not sparse:
         return _chunked(
             lambda q, s: _batch_chunk(model, q, s),
-            Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES,
+            Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES, out,
         )  # fmt: skip
     _, present, _ = _jacobian_entries(model)
 
@@ -553,7 +583,7 @@ def _batch(model: Model, Q: jax.Array, state, chunk, lanes, sparse: bool) -> Ten
         k = _batch_chunk(model, q, s)
         return k._replace(jacobian=k.jacobian.reshape(q.shape[0], -1)[:, present])
 
-    return _chunked(fn, Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES)
+    return _chunked(fn, Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES, out)
 
 
 def _chunk_size(c: int, chunk: int) -> int:
@@ -593,16 +623,27 @@ def _output_buffers(shapes, Q: jax.Array):
     return jax.tree_util.tree_map(buffer, shapes)
 
 
-def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int):
+def _into(y: jax.Array, buffer: jax.Array | None) -> jax.Array:
+    """y written over all of `buffer` (same shape; None: y itself): the computation then
+    reads the buffer, so that jit keeps a donated one (it drops unused arguments) and XLA
+    writes y into its memory."""
+    if buffer is None:
+        return y
+    return jax.lax.dynamic_update_slice(buffer, y.astype(buffer.dtype), (0,) * y.ndim)
+
+
+def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int, out=None):
     """fn(Qc, state_c) (outputs with a leading pose axis) over chunks of at most `chunk` poses
     of Q, `lanes` chunks per step of a loop, each chunk's outputs written in place into the
     (N, ...) outputs. The last chunk starts at N - c (c the chunk length), overlapping the one
     before it (those poses are evaluated twice and written with the same values): no padded
     copy of Q, and no copy of the outputs to drop a padding (on myolegs' 142 MB ten_J entries
-    that copy cost 1.25x the time of 10^5 poses)."""
+    that copy cost 1.25x the time of 10^5 poses). `out`: arrays of the outputs' shapes (None
+    leaves: fresh ones) the loop writes into instead of fresh buffers (`_output_buffers`)."""
     n = Q.shape[0]
     if n <= chunk:
-        return fn(Q, state)
+        y = fn(Q, state)
+        return y if out is None else jax.tree_util.tree_map(_into, y, out)
     lanes = min(lanes, -(-n // chunk))
     steps = -(-n // (lanes * chunk))
     c = _chunk_size(-(-n // (lanes * steps)), chunk)
@@ -616,6 +657,8 @@ def _chunked(fn, Q: jax.Array, state, chunk: int, lanes: int):
         return fn(part(Q, start), st)
 
     init = _output_buffers(jax.eval_shape(chunk_at, 0), Q)
+    if out is not None:
+        init = jax.tree_util.tree_map(lambda b, o: b if o is None else o, init, out)
 
     def step(i, out):
         for lane in range(lanes):
@@ -1027,7 +1070,9 @@ def _jacobian_entries(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return ids, present, col
 
 
-def _batch_gathered(model: Model, Q: jax.Array, state, chunk: int, lanes: int, sparse: bool):
+def _batch_gathered(
+    model: Model, Q: jax.Array, state, chunk: int, lanes: int, sparse: bool, out=None
+):
     """`tendon_kinematics_batch` on the gathered path: chunks evaluated batch-last (their
     Jacobian as the (m, c) entries that can be nonzero, `_jacobian_entries`), transposed to
     poses-first per chunk, and ten_J spread out once at the end (a gather along the last axis,
@@ -1044,10 +1089,13 @@ def _batch_gathered(model: Model, Q: jax.Array, state, chunk: int, lanes: int, s
         k = materialized(k, runtime_scalar(Qc))
         return jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), k)
 
-    k = _chunked(fn, Q, state, chunk, lanes)
+    out_J = None
+    if out is not None and not sparse:  # the loop writes the entries; ten_J is spread after it
+        out, out_J = out._replace(jacobian=None), out.jacobian
+    k = _chunked(fn, Q, state, chunk, lanes, out)
     if sparse:
         return k
-    return k._replace(jacobian=tendon_jacobian_entries(model).dense(k.jacobian))
+    return k._replace(jacobian=_into(tendon_jacobian_entries(model).dense(k.jacobian), out_J))
 
 
 def _evaluate_gathered(

@@ -12,11 +12,15 @@ memoryless path (independent poses: no history):
   over the N poses, the model's arrays in float32 / float64;
 * wrapjax_f32_sparse: the same with `sparse_jacobian=True`: ten_J as its entries that can be
   nonzero, (N, nnz) (`tendon_jacobian_entries`), as MuJoCo's own sparse ten_J;
+* wrapjax_f32_sparse_reused: the same, each call writing into the previous call's outputs
+  (`out=`, donated: no fresh memory, as a loop over batches would run);
 * wrapjax_f32_vmap: jit(vmap(`tendon_kinematics`)), the single-configuration function vmapped
   (what a user writes without the batch function), float32;
 * mujoco_batch_1t / mujoco_batch_2t: MuJoCo's C engine, `mujoco.batch.Batch(model, nsim=N,
   nthread=k).forward(stage=mjSTAGE_POS)` (contacts and constraints disabled so
-  that the position stage does no collision work), reading ten_length and the sparse ten_J;
+  that the position stage does no collision work), reading ten_length and the sparse ten_J
+  (copied out: MjData is overwritten by the next call); mujoco_batch_2t_into: the same, copied
+  into arrays allocated once (the counterpart of wrapjax_f32_sparse_reused);
 * mujoco_loop_1t / mujoco_loop_2t: `mj_kinematics + mj_comPos + mj_tendon` per pose from Python
   in a pool of k threads (one MjData each), the least work MuJoCo needs for these outputs;
 * mjx: jit(vmap(mjx kinematics + com_pos + tendon)) (float32, MJX's default), in a worker
@@ -202,9 +206,13 @@ def mjx_python(arg: str | None) -> tuple[str | None, str | None]:
 # --------------------------------------------------------------------------- cases
 
 
-def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, vmap: bool = False, sparse=False):
+def wrapjax_case(
+    model_path: Path, Q: np.ndarray, dtype, vmap: bool = False, sparse=False, reuse=False
+):
     """(compiled fn, args, compile_s): lengths and dL/dqvel at every pose, memoryless state
-    (`tendon_kinematics_batch`, or with `vmap` jit(vmap(`tendon_kinematics`)))."""
+    (`tendon_kinematics_batch`, or with `vmap` jit(vmap(`tendon_kinematics`))). With `reuse`,
+    fn() writes each call's outputs into the previous call's (donated `out=`: no fresh
+    memory), args ()."""
     import jax
     import jax.numpy as jnp
 
@@ -223,8 +231,24 @@ def wrapjax_case(model_path: Path, Q: np.ndarray, dtype, vmap: bool = False, spa
         k = tendon_kinematics(model, q)
         return k.lengths.length, k.jacobian
 
-    f = jax.jit(jax.vmap(one, in_axes=(None, 0)) if vmap else batch)
     q = jnp.asarray(Q, dtype)
+    if reuse:
+
+        def into(model, Q, out):
+            return wj.tendon_kinematics_batch(model, Q, sparse_jacobian=sparse, out=out)
+
+        fresh = jax.jit(lambda model, Q: into(model, Q, None))(model, q)
+        t0 = time.perf_counter()
+        compiled = jax.jit(into, donate_argnames="out").lower(model, q, fresh).compile()
+        tc = time.perf_counter() - t0
+        held = {"out": fresh}
+
+        def fn():
+            held["out"] = k = compiled(model, q, held["out"])
+            return k.lengths.length, k.jacobian
+
+        return fn, (), tc
+    f = jax.jit(jax.vmap(one, in_axes=(None, 0)) if vmap else batch)
     t0 = time.perf_counter()
     compiled = f.lower(model, q).compile()
     return compiled, (model, q), time.perf_counter() - t0
@@ -283,7 +307,7 @@ class LoopPeer:
 class BatchPeer:
     """mujoco.batch.Batch(...).forward(mjSTAGE_POS), contacts and constraints disabled."""
 
-    def __init__(self, path: Path, Q: np.ndarray, nthread: int):
+    def __init__(self, path: Path, Q: np.ndarray, nthread: int, into: bool = False):
         import mujoco
         import mujoco.batch
 
@@ -296,13 +320,19 @@ class BatchPeer:
         self.ten_length = self.batch.bind("ten_length")
         self.ten_J = self.batch.bind("ten_J")
         self.Q = Q
+        # `into`: the outputs copied into arrays allocated once, else into fresh ones.
+        self.out = (np.empty_like(self.ten_length), np.empty_like(self.ten_J)) if into else None
 
     def __call__(self):
         import mujoco
 
         self.qpos[:] = self.Q
         self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_POS)
-        return self.ten_length.copy(), self.ten_J.copy()
+        if self.out is None:
+            return self.ten_length.copy(), self.ten_J.copy()
+        np.copyto(self.out[0], self.ten_length)
+        np.copyto(self.out[1], self.ten_J)
+        return self.out
 
 
 def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path) -> dict:
@@ -316,16 +346,19 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     cases: dict[str, object] = {}
     compile_s: dict[str, float] = {}
     state_s = state_compile_s(path)
-    for dt, key, vmap, sparse in ((jnp.float32, "wrapjax_f32", False, False),
-                                  (jnp.float64, "wrapjax_f64", False, False),
-                                  (jnp.float32, "wrapjax_f32_sparse", False, True),
-                                  (jnp.float32, "wrapjax_f32_vmap", True, False)):  # fmt: skip
-        fn, args, tc = wrapjax_case(path, Q, dt, vmap, sparse)
+    for dt, key, vmap, sparse, reuse in (
+            (jnp.float32, "wrapjax_f32", False, False, False),
+            (jnp.float64, "wrapjax_f64", False, False, False),
+            (jnp.float32, "wrapjax_f32_sparse", False, True, False),
+            (jnp.float32, "wrapjax_f32_sparse_reused", False, True, True),
+            (jnp.float32, "wrapjax_f32_vmap", True, False, False)):  # fmt: skip
+        fn, args, tc = wrapjax_case(path, Q, dt, vmap, sparse, reuse)
         cases[key] = lambda fn=fn, args=args: jax.block_until_ready(fn(*args))
         compile_s[key] = tc
     peers = {
         "mujoco_batch_1t": BatchPeer(path, Q, 1),
         "mujoco_batch_2t": BatchPeer(path, Q, 2),
+        "mujoco_batch_2t_into": BatchPeer(path, Q, 2, into=True),
         "mujoco_loop_1t": LoopPeer(m, Q, 1),
         "mujoco_loop_2t": LoopPeer(m, Q, 2),
     }
@@ -339,7 +372,8 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     else:
         skipped["mjx"] = mjx_why
     order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_sparse",
-             "wrapjax_f32_vmap", "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
+             "wrapjax_f32_sparse_reused", "mujoco_batch_2t_into", "wrapjax_f32_vmap",
+             "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
     order = list(dict.fromkeys(k for k in order if k in cases or k in peers or k == "mjx"))
     times: dict[str, list[float]] = {k: [] for k in order}
     peak: dict[str, int] = {k: 0 for k in order}
@@ -366,9 +400,10 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     from wrapjax.cli.tendons import load_model
 
     entries = wj.tendon_jacobian_entries(load_model(path))
-    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_sparse", "wrapjax_f32_vmap"):
+    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_sparse", "wrapjax_f32_sparse_reused",
+              "wrapjax_f32_vmap"):  # fmt: skip
         L, J = (np.asarray(v, np.float64) for v in outs[k])
-        if k == "wrapjax_f32_sparse":
+        if k.startswith("wrapjax_f32_sparse"):
             J = np.asarray(entries.dense(J))
         agree[k] = {"max_abs_length": float(np.abs(L - L_mj).max()),
                     "max_abs_jacobian": float(np.abs(J - J_mj).max())}  # fmt: skip
@@ -403,6 +438,9 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     }  # fmt: skip
     ratios["wrapjax_f32_sparse_vs_best_mujoco_2t"] = by["wrapjax_f32_sparse"]["poses_per_s"] / max(
         by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")
+    )
+    ratios["wrapjax_f32_sparse_reused_vs_mujoco_batch_2t_into"] = (
+        by["wrapjax_f32_sparse_reused"]["poses_per_s"] / by["mujoco_batch_2t_into"]["poses_per_s"]
     )
     ratios["wrapjax_f32_vmap_vs_mujoco_batch_2t"] = (
         by["wrapjax_f32_vmap"]["poses_per_s"] / by["mujoco_batch_2t"]["poses_per_s"]

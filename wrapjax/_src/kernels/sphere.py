@@ -11,9 +11,9 @@ the centre on one line) MuJoCo's fallback normal is used. The 2D circle problem 
 cylinder's (`cylinder.circle_geometry`, `cylinder.circle_choice`): side ``s = +1`` turns
 positively about ``n`` (from p0 towards p1: the shorter way, arc ``alpha = Delta - gamma0 -
 gamma1``), ``s = -1`` negatively (the longer way, ``alpha = 2 pi - Delta - gamma0 - gamma1``);
-``length = t0 + r alpha + t1``; ``turns`` is always 0. `path` and the sidesite-free
-`memoryless_state` use the cylinder's lean forms (one atan2, reciprocals read once; see
-cylinder.py) on `_lean`, the same plane and in-plane coordinates as `_plane_full`.
+``length = t0 + r alpha + t1``; ``turns`` is always 0. `path` and `memoryless_state` use the
+cylinder's lean forms (one atan2, reciprocals read once, the sidesite's choice by sign tests;
+see cylinder.py) on `_lean`, the same plane and in-plane coordinates as `_plane_full`.
 
 Continuity (`transition`): the taut frictionless cable on a ball. The path is tangent -
 great-circle arc - tangent in the plane through the centre, p0 and p1; its discrete state is the
@@ -70,8 +70,7 @@ import jax.numpy as jnp
 
 from wrapjax._src.kernels.cylinder import (
     MJ_MINVAL,
-    _arg_nonneg,
-    _cuts_from,
+    _choice,
     _eps,
     _lean_state,
     _memoryless_angle,
@@ -80,9 +79,7 @@ from wrapjax._src.kernels.cylinder import (
     _split,
     _wrap_arg,
     check_sidesite,
-    circle_choice,
     circle_geometry,
-    circle_state,
 )
 from wrapjax._src.kernels.surface import SegmentTransition, WrapSegmentPath, WrapSegmentState
 from wrapjax._src.numerics import (
@@ -95,14 +92,10 @@ from wrapjax._src.numerics import (
 __all__ = ["memoryless_state", "transition", "path"]
 
 
-def _plane(p0, p1):
-    """The great-circle frame: (|p0|, a0, a1, x1, y1) with a0, a1 as component triples."""
-    return _plane_full(p0, p1)[:5]
-
-
 def _plane_full(p0, p1):
-    """`_plane`'s frame, then the unit normal n (component triple; MuJoCo's fallback where the
-    points and the centre are collinear) and |p0 x p1|."""
+    """The great-circle frame (|p0|, a0, a1, x1, y1; a0, a1 component triples), then the unit
+    normal n (component triple; MuJoCo's fallback where the points and the centre are
+    collinear) and |p0 x p1|."""
     x0, y0, z0 = _split(p0)
     x1, y1, z1 = _split(p1)
     n0 = safe_norm_components(x0, y0, z0)
@@ -227,35 +220,23 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     p1 = jax.lax.stop_gradient(jnp.asarray(p1, p0.dtype))
     dtype = p0.dtype
     r = jax.lax.stop_gradient(jnp.asarray(radius, dtype))
-    if sidesite is None:
-        # The lean form (one atan2, reciprocals read once): MuJoCo's choice without a
-        # sidesite is the shorter way, wrapped where the straight segment cuts the sphere.
-        k = _lean(p0, p1, r)
-        dx, dy = k.u1 - k.n0, k.v1
-        dd = dx * dx + dy * dy
-        cuts = _cuts_from(k.rho0sq, k.rho1sq, dd, -(dx * k.n0), r)
-        fine = k.outside & (dd >= MJ_MINVAL) & (r >= MJ_MINVAL)
-        lim = MJ_MINVAL * MJ_MINVAL
-        x1, y1, z1 = _split(p1)
-        n1sq = x1 * x1 + y1 * y1 + z1 * z1
-        wraps = fine & cuts & (k.n0 >= MJ_MINVAL) & (n1sq >= lim)
-        side = jnp.where(_arg_nonneg(k.d, k.c), 1, -1).astype(jnp.int32)
-        return _lean_state(side, wraps, _memoryless_angle(side, wraps, k, r), k.outside)
-    n0, a0, a1, u1, v1 = _plane(p0, p1)
-    zero = jnp.zeros_like(n0)
-    g = circle_geometry(n0, zero, u1, v1, r)
-    n1 = safe_norm_components(*_split(p1))
-    fine = (n0 >= MJ_MINVAL) & (n1 >= MJ_MINVAL)
-    ok = g.outside
-    if sidesite is None:
-        side, wraps = circle_choice(n0, zero, u1, v1, r, g)
-    else:
+    # The lean form (one atan2, reciprocals read once): the 2D circle problem of p0 -> (|p0|,
+    # 0), p1 -> (u1, v1) in the great-circle plane, the sidesite projected into it, MuJoCo's
+    # choice by the cylinder's sign tests (`cylinder._choice`: no atan2 for the turning
+    # angles); the sphere also never wraps where a point is within MJ_MINVAL of the centre.
+    k = _lean(p0, p1, r)
+    ok = k.outside
+    side_xy = None
+    if sidesite is not None:
         sidesite = jax.lax.stop_gradient(jnp.asarray(sidesite, dtype))
-        side, wraps = circle_choice(n0, zero, u1, v1, r, g, _project(sidesite, a0, a1))
+        side_xy = _project(sidesite, k.a0, k.a1)
         sx, sy, sz = _split(sidesite)
         ok = ok & ((sx * sx + sy * sy + sz * sz) >= r * r)
-    wraps = wraps & fine
-    return circle_state(side, wraps, g, ok)
+    side, wraps = _choice(k.n0, jnp.zeros_like(k.n0), k.u1, k.v1, r, k, side_xy)
+    x1, y1, z1 = _split(p1)
+    n1sq = x1 * x1 + y1 * y1 + z1 * z1
+    wraps = wraps & (k.n0 >= MJ_MINVAL) & (n1sq >= MJ_MINVAL * MJ_MINVAL)
+    return _lean_state(side, wraps, _memoryless_angle(side, wraps, k, r), ok)
 
 
 def transition(

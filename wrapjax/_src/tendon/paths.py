@@ -612,7 +612,7 @@ def _output_buffers(shapes, Q: jax.Array):
     whole batch 1.09x faster). Q's values never reach the outputs (NaN rows are overwritten
     like the others)."""
     n = Q.shape[0]
-    if Q.ndim != 2 or Q.shape[1] == 0:
+    if Q.shape[1] == 0:  # no column to broadcast (a model without joints)
         return jax.tree_util.tree_map(lambda y: jnp.zeros((n, *y.shape[1:]), y.dtype), shapes)
     column = Q[:, :1] * 0
 

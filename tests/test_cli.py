@@ -84,6 +84,7 @@ def test_cli_errors_name_the_problem(capsys, tmp_path):
     assert "line 1: expected 3 angles" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("wrapjax") is None, reason="console script not installed")
 def test_console_script_and_module_entry_points():
     for cmd in (["wrapjax"], [sys.executable, "-m", "wrapjax"]):
@@ -124,6 +125,7 @@ def test_negative_ranges_follow_their_option():
         parse_args(["workspace", "--paper", "--a0"])
 
 
+@pytest.mark.slow
 def test_float32_before_or_after_the_subcommand(capsys, tmp_path):
     for argv in (
         ["--float32", "paper"],
@@ -165,6 +167,7 @@ def test_broken_pipe_is_a_quiet_exit_in_process(capsys, tmp_path, monkeypatch):
     assert capsys.readouterr().err == ""
 
 
+@pytest.mark.slow
 def test_broken_pipe_is_a_quiet_exit(tmp_path):
     """`wrapjax rollout ... | head -1` (the output is written in 20 pieces, > a pipe buffer)."""
     toml = _robot_file(tmp_path)
@@ -249,7 +252,7 @@ def test_rollout_cli_extra_columns_match_api(capsys, tmp_path):
     np.testing.assert_array_equal(doc["euler_zyx_deg"], ang)
 
 
-@pytest.mark.parametrize("substeps", [1, 3])
+@pytest.mark.parametrize("substeps", [1, pytest.param(3, marks=pytest.mark.slow)])
 def test_rollout_chunks_carry_the_state(capsys, tmp_path, substeps):
     """Chunks of 16 samples give the numbers of one rollout over the whole trajectory,
     including the state changes of the 540 deg turn and the loss of validity at a jump."""

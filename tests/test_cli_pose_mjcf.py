@@ -58,6 +58,7 @@ def elbow_lengths(tmp_path_factory):
     return model, Q, ro, named, numbered, d
 
 
+@pytest.mark.slow
 def test_cli_pose_myo_elbow_csv_gives_back_the_joint_angles(elbow_lengths, capsys):
     model, Q, ro, named, numbered, d = elbow_lengths
     rc = main(["pose", "--myo", "elbow", str(named), "--out-dir", str(d), "--quiet"])

@@ -224,6 +224,7 @@ def test_trajectory_file_named_degrees_qpos_and_headerless_agree(capsys, flip_fi
     np.testing.assert_allclose(docs[1]["tendons"][0]["mujoco_length"], L_mj, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_myo_elbow_matches_api_and_mujoco(capsys, tmp_path):
     code, out, err = run_cli(
         capsys, ["--myo", "elbow", "--json", "--samples", str(N_MYO), "--out-dir", str(tmp_path)]
@@ -330,6 +331,7 @@ def test_trajectory_outside_the_joint_range_is_a_warning_line(capsys, flip_file,
     assert code == 0 and err == ""
 
 
+@pytest.mark.slow
 def test_float32(capsys, flip_file):
     try:
         code, out, err = run_cli(

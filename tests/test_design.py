@@ -187,6 +187,7 @@ def test_link_length_bounds_heights():
     np.testing.assert_allclose(np.asarray(new.h), 30.0)
 
 
+@pytest.mark.slow
 def test_cli_paper_json_improves_and_round_trips(tmp_path):
     out_path = tmp_path / "robot_opt.toml"
     buf = io.StringIO()

@@ -548,6 +548,7 @@ def test_symmetry_relabelling_and_rotation_invariance(seed, near):
     np.testing.assert_array_equal(np.asarray(cq.pairs), np.asarray(ci.pairs))
 
 
+@pytest.mark.slow
 def test_vmap_equals_loop_and_batched_inputs():
     rng = np.random.default_rng(7)
     robot, state, _ = random_scene(rng, near=True)

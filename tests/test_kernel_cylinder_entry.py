@@ -88,6 +88,7 @@ XML = """
 """
 
 
+@pytest.mark.slow
 def test_tendon_rollout_coarse_step_equals_dense():
     """Through the general model: one hinge step 2.3 -> 3.0 rad (the wrap begins at
     2 acos(1/3) = 2.46 rad) equals 120 small steps, and the step certificate accepts it. A

@@ -240,6 +240,7 @@ def test_matches_mujoco(setup):
         assert np.all(np.asarray(wp.angle) == 0)
 
 
+@pytest.mark.slow
 def test_rollout_and_save_round_trip(setup, tmp_path):
     m, model, Q, (L_mj, J_mj, num, _) = setup
     # a smooth trajectory through contact and release: the rollout equals the memoryless

@@ -139,6 +139,7 @@ def test_gradient_of_rollout_loss_matches_central_differences():
             assert abs(fd - ad) <= 1e-6 * max(1.0, abs(ad)), (k, fd, ad)
 
 
+@pytest.mark.slow
 def test_grad_of_robot_pytree_is_robot_shaped():
     robot = wj.paper_robot()
     _, R = wj.paper_trajectory("z", step_deg=10.0)

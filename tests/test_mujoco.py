@@ -315,6 +315,12 @@ CONFIGS = (
     + [f"paper-random-{k}" for k in range(6)]
     + [f"random-robot-{k}" for k in range(10)]
 )
+# The oracle sweep over random robots builds one MuJoCo model and one program per robot: the
+# first random robot in the default tier, the others in the full tier.
+CONFIG_PARAMS = [
+    pytest.param(c, marks=pytest.mark.slow) if c.startswith("random-robot-") and c[-1] != "0" else c
+    for c in CONFIGS
+]
 
 
 # --------------------------------------------------------------------------------------------
@@ -339,7 +345,7 @@ def _mujoco_at(a, P, rA, h, R, lam, w, beta):
     return cables.evaluate(R)
 
 
-@pytest.mark.parametrize("name", CONFIGS)
+@pytest.mark.parametrize("name", CONFIG_PARAMS)
 def test_configuration_is_in_mujoco_domain(name):
     """Sanity: every cable of every configuration is one MuJoCo can represent."""
     a, P, rA, h, R, lam = make_config(name)
@@ -351,7 +357,7 @@ def test_configuration_is_in_mujoco_domain(name):
         assert (lam == 0).all()
 
 
-@pytest.mark.parametrize("name", CONFIGS)
+@pytest.mark.parametrize("name", CONFIG_PARAMS)
 def test_mujoco_matches_closed_form(name):
     """MuJoCo's tendon length, leave point and Jacobian equal the closed form of model.md."""
     a, P, rA, h, R, lam = make_config(name)
@@ -486,7 +492,7 @@ def test_wrapjax_paper_robot_is_the_table():
     np.testing.assert_allclose(np.asarray(robot.h), PAPER_H, rtol=1e-15, atol=1e-15)
 
 
-@pytest.mark.parametrize("name", CONFIGS)
+@pytest.mark.parametrize("name", CONFIG_PARAMS)
 def test_wrapjax_matches_mujoco(name):
     """At a single pose, the wrapjax length, leave point and Jacobian equal MuJoCo's."""
     a, P, rA, h, R, lam = make_config(name)
@@ -524,7 +530,9 @@ def _trajectory(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["trajectory1", "trajectory2"])
+@pytest.mark.parametrize(
+    "name", ["trajectory1", pytest.param("trajectory2", marks=pytest.mark.slow)]
+)
 def test_paper_trajectory_matches_mujoco(name):
     """Along the paper's trajectories, wrapjax agrees with MuJoCo wherever MuJoCo applies.
 

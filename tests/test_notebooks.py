@@ -32,6 +32,7 @@ def test_notebooks_are_generated():
         )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
     """Every cell runs without error, shows each figure once, writes nothing to stderr and

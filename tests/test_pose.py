@@ -154,6 +154,7 @@ def _rotation_angle_np(A, B):
     return np.arctan2(0.5 * np.linalg.norm(v, axis=-1), 0.5 * (np.trace(D, axis1=-2, axis2=-1) - 1))
 
 
+@pytest.mark.slow
 def test_track_float32_within_the_rounding_error_amplified_by_the_condition(round_trip):
     """float32 against float64 on the same float32 lengths (the round trip cases). A length
     error dL moves the least-squares rotation by up to |dL| / s_min, s_min = s_max / condition
@@ -225,6 +226,7 @@ def noisy():
     return robot, sigma, np.asarray(R)[idx], good, badest
 
 
+@pytest.mark.slow
 def test_noise_matches_reported_covariance(noisy):
     robot, sigma, R_true, est, _ = noisy
     assert est.converged.all()
@@ -250,6 +252,7 @@ def test_noise_matches_reported_covariance(noisy):
     np.testing.assert_allclose(est.condition[t], np.linalg.cond(J), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_unreachable_lengths_not_converged_and_finite(noisy):
     *_, bad = noisy
     assert not bad.converged.any()
@@ -286,6 +289,7 @@ def test_spin_about_the_link_axis_is_barely_observable_while_cables_are_straight
     assert cond["straight"] > 1e7 and cond["wrapped"] < 100, cond
 
 
+@pytest.mark.slow
 def test_identify_state_table4_lists_the_mirror_states_and_a_link_turn_separates_them():
     """At Table 4 (R = I) cables 1 and 3 see their base points straight along A_i (phi = 0),
     so wrapping them by 2 pi - beta either way round gives the same lengths (model.md section 3:
@@ -327,6 +331,7 @@ def test_identify_state_generic_pose_is_unique():
     assert np.linalg.norm(_rotvec_np(best.R @ R[1].T)) < 1e-9
 
 
+@pytest.mark.slow
 def test_gradients_match_central_differences():
     """d R / d lengths and d R / d (P, rA, h, a) through the implicit function theorem, at a
     noisy (non-zero residual) sample, against central differences of re-solved poses."""
@@ -369,6 +374,7 @@ def test_gradients_match_central_differences():
     assert np.abs(fd).max() > 1e-3  # not trivially zero
 
 
+@pytest.mark.slow
 def test_track_gradients_match_central_differences():
     """d (estimates) / d (lengths, a) through track's scan (implicit function theorem per
     sample, no gradient through the warm start), at noisy lengths, against central
@@ -443,6 +449,7 @@ def test_bad_input_refused_with_named_errors():
     _bad(lambda: pose.identify_state(robot, L, starts=I3), "starts", "(K, 3, 3)")
 
 
+@pytest.mark.slow
 def test_cli_pose_reads_a_rollout_file(tmp_path, capsys):
     """`wrapjax rollout` writes lengths; `wrapjax pose` recovers the yaw sequence and states."""
     from pathlib import Path

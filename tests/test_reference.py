@@ -430,6 +430,7 @@ def _compare(tag, a, P, rA, h, R, lam0, w0, expected=None):
     print("\n" + " | ".join(line))
 
 
+@pytest.mark.slow
 @needs_lib
 def test_library_trajectory1():
     a, P, rA, h, lam0, w0 = ref.paper_setup()
@@ -437,6 +438,7 @@ def test_library_trajectory1():
     _compare("trajectory 1", a, P, rA, h, R, lam0, w0)
 
 
+@pytest.mark.slow
 @needs_lib
 def test_library_trajectory2():
     a, P, rA, h, lam0, _ = ref.paper_setup()
@@ -445,6 +447,7 @@ def test_library_trajectory2():
     _compare("trajectory 2", a, P, rA, h, R, lam0, w0)
 
 
+@pytest.mark.slow
 @needs_lib
 @pytest.mark.parametrize("seed", RANDOM_SEEDS)
 def test_library_random(seed):

@@ -324,6 +324,7 @@ def test_load_at_another_pose(tmp_path):
         wj.load(f, R0=np.eye(3) * 2)
 
 
+@pytest.mark.slow
 def test_link_points_along_world_z_at_identity():
     """At R = I the link axis is world +z: a free cable leaves at A = (a cos rA, a sin rA, h)."""
     loaded = wj.load(EXAMPLE)
@@ -333,6 +334,7 @@ def test_link_points_along_world_z_at_identity():
     )
 
 
+@pytest.mark.slow
 def test_readme_batched_rollouts():
     """The README's batching snippet: a stacked WrapState, one trajectory per batch entry."""
     # --- README snippet (kept verbatim in the report) ---

@@ -92,6 +92,7 @@ def paper_run(request):
     return name, robot, R, state0, compare(robot, R, state0)
 
 
+@pytest.mark.slow
 def test_paper_trajectories_general_equals_link_rollout(paper_run):
     name, robot, R, state0, (out, gen) = paper_run
     assert np.all(out.valid)
@@ -195,6 +196,7 @@ def test_world_jacobian_is_local_jacobian_times_R_transpose(paper_run):
         assert np.max(np.abs(np.asarray(gen.jacobian)[idx] - fd)) > 1e-2
 
 
+@pytest.mark.slow
 def test_gradients_through_robot_model_equal_the_link_rollout():
     robot = wj.paper_robot()
     theta, R = wj.paper_trajectory("tilted", step_deg=5.0)

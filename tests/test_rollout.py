@@ -89,6 +89,7 @@ def _random_trajectories(rng, B, T, scale=0.02):
     return Rs
 
 
+@pytest.mark.slow
 def test_vmap_equals_loop_and_chaining():
     robot = wj.paper_robot()
     rng = np.random.default_rng(3)
@@ -184,6 +185,7 @@ def test_finite_link_flags_slide_off():
     assert bool(out.valid[t_off - 1, 0]) and not np.asarray(out.valid[t_off:, 0]).any()
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, derandomize=True)  # reproducible in CI
 @given(seed=st.integers(0, 10_000))
 def test_properties_on_random_robots(seed):
@@ -228,6 +230,7 @@ def test_properties_on_random_robots(seed):
     np.testing.assert_allclose(out_q.jacobian, np.einsum("ij,tmj->tmi", Q, out.jacobian), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_float32_agrees_with_float64():
     robot64, theta, R, s0 = _paper_z(step_deg=1.0)
     _, out64 = rollout(robot64, R, s0)
@@ -241,6 +244,7 @@ def test_float32_agrees_with_float64():
     np.testing.assert_allclose(out32.jacobian, out64.jacobian, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_wrap_change_bound_holds_on_dense_paths():
     """The certificate's bound exceeds the true variation of lam phi - beta along each step."""
     from wrapjax._src.rollout import step_bound

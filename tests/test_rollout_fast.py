@@ -146,7 +146,14 @@ def _loop_reference(robot, R, s0, max_step_rad):
     return [np.stack(c) for c in zip(*rows, strict=True)]
 
 
-@pytest.mark.parametrize("case", ["paper_spin", "into_cylinder", "coarse"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        pytest.param("paper_spin", marks=pytest.mark.slow),
+        "into_cylinder",
+        pytest.param("coarse", marks=pytest.mark.slow),
+    ],
+)
 def test_scan_equals_plain_loop(case):
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state(robot)

@@ -144,6 +144,7 @@ def test_vmapped_mixed_batch_equals_numpy_loop():
     assert np.ptp(np.asarray(out.n[5, 45:])) > 0 or np.ptp(np.asarray(out.lam[5, 45:])) > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("substeps", [1, 3])
 def test_float32_equals_per_sample_transition_loop(substeps):
     """float32: the states equal those of `wrap_transition` applied sample by sample in
@@ -168,6 +169,7 @@ def test_float32_equals_per_sample_transition_loop(substeps):
                 np.testing.assert_array_equal(np.asarray(out.n[b, s]), n)
 
 
+@pytest.mark.slow
 def test_gradient_through_vmapped_rollout_matches_central_differences():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state(robot)
@@ -189,6 +191,7 @@ def test_gradient_through_vmapped_rollout_matches_central_differences():
         np.testing.assert_allclose(g[i, k], fd, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_wrapped_cables_entering_the_cylinder_are_held():
     """Spin (wrapping cables 1 and 3), then tilt the link axis onto their base points and back:
     the first sample that fails the check is one inside the cylinder, where the state is held

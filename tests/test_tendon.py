@@ -158,7 +158,10 @@ WRAP_MODELS = {
 }
 
 
-@pytest.fixture(scope="module", params=list(WRAP_MODELS))
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param(k, marks=() if k == "wraps" else pytest.mark.slow) for k in WRAP_MODELS],
+)
 def wrap_eval(request):
     src = WRAP_MODELS[request.param]
     if src.lstrip().startswith("<"):
@@ -223,6 +226,7 @@ rollout_jit = jax.jit(functools.partial(wj.tendon_rollout, max_step_rad=MAX_STEP
 T_ROLL = 500
 
 
+@pytest.mark.slow
 def test_rollout_dense_trajectory_is_continuous_with_its_jacobian(wrap_model):
     """Along dense smooth trajectories every valid step changes each length by what the
     Jacobian predicts (to second order): no snapping through the wrap transitions."""
@@ -268,6 +272,7 @@ def test_rollout_agrees_with_mujoco_where_the_side_is_mujocos(wrap_model):
     np.testing.assert_allclose(np.asarray(out.jacobian)[rows], J_ref[rows], rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_rollout_vmap_equals_loop(wrap_model):
     m, model = wrap_model
     rng = np.random.default_rng(32)
@@ -293,6 +298,7 @@ def _with_leaves(model, **changes):
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
+@pytest.mark.slow
 def test_rollout_gradients_wrt_sites_and_radii_match_finite_differences(wrap_model):
     m, model = wrap_model
     # Seed 37: along this trajectory both the cylinder and the sphere are wrapped (so the

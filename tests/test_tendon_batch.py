@@ -52,7 +52,10 @@ def _vmapped(model, Q, state=None):
     return jax.jit(jax.vmap(lambda q, s: tendon_kinematics(model, q, s)))(Q, state)
 
 
-@pytest.fixture(scope="module", params=list(MODELS))
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param(k, marks=() if k == "sites" else pytest.mark.slow) for k in MODELS],
+)
 def evaluated(request):
     m, model, Q = _load(request.param)
     Q = jnp.asarray(Q)
@@ -100,6 +103,7 @@ def test_batch_with_given_states_equals_vmap(evaluated):
     _assert_same(got, ref, 1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n, chunk, lanes", [(1, 8, 2), (37, 5, 2), (37, 4, 3), (61, 24, 2)])
 def test_chunking_gives_the_same_values(n, chunk, lanes):
     """One pose; 37 poses in 4 steps of 2 lanes of 5 (the last chunk starts at 32, overlapping
@@ -124,6 +128,7 @@ def test_chunk_lengths_are_8_times_odd_within_the_limit():
             assert got % 8 == 0 and (got // 8) % 2 == 1 and got <= limit
 
 
+@pytest.mark.slow
 def test_empty_batch():
     _, model, Q = _load("wraps")
     k = wj.tendon_kinematics_batch(model, jnp.zeros((0, model.nq)))
@@ -155,6 +160,7 @@ def test_model_without_joints(monkeypatch, gathered):
     _assert_same(k, _vmapped(model, Q), 1e-13)
 
 
+@pytest.mark.slow
 def test_gathered_model_batch_equals_vmap(monkeypatch):
     monkeypatch.setattr(paths, "GATHER_MIN_PIECES", 0)
     m, model, Q = _load("wraps")
@@ -166,6 +172,7 @@ def test_gathered_model_batch_equals_vmap(monkeypatch):
     np.testing.assert_allclose(np.asarray(got.lengths.length), L_mj, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_float32_batch_equals_float32_vmap_and_float64():
     _, model, Q = _load("myofinger")
     Q = Q[:500]
@@ -188,6 +195,7 @@ def test_float32_batch_equals_float32_vmap_and_float64():
     np.testing.assert_allclose(J32[rows], J64[rows], rtol=0, atol=2e-6 * np.abs(J64).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gathered", [False, True])
 def test_gradient_matches_central_differences(monkeypatch, gathered):
     """d/d(site positions, radii, Q) of a weighted sum of lengths and Jacobian entries, on the
@@ -228,6 +236,7 @@ def test_gradient_matches_central_differences(monkeypatch, gathered):
 @pytest.mark.parametrize(
     "name, gathered", [("wraps", False), ("wraps", True), ("myofinger", False)]
 )
+@pytest.mark.slow
 def test_sparse_jacobian_holds_every_nonzero_entry(monkeypatch, name, gathered):
     """`sparse_jacobian=True` gives the dense ten_J at `tendon_jacobian_entries`, the dense
     ten_J is zero elsewhere, and so is MuJoCo's (mj_tendon) at 1000 random poses; the entries

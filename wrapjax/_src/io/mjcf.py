@@ -1,13 +1,18 @@
 """`load_mjcf`: a `Model` from a MuJoCo MJCF file, XML string or compiled `mujoco.MjModel`.
 
 MuJoCo's compiler does the parsing (defaults, includes, frames, angle units); the `Model` is read
-from the compiled mjModel's arrays. Supported: bodies, hinge/slide/ball/free joints, sites, and
-spatial tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite on
-the geom's own body: outside the surface it picks the side; inside it, MuJoCo's inside wrapping,
-`Model.wrap_inside`, kernels/inside.py) and pulleys. Anything else that changes tendon
-kinematics is refused with a ValueError naming the file, the tendon (1-based, and its name),
-the path element (1-based) and the geom / site / joint, with the reason; the message counts
-the model's other refused path elements by kind and names their tendons.
+from the compiled mjModel's arrays. Supported: bodies (mocap bodies as fixed bodies at their
+default mocap pose, `Model.body_mocap`), hinge/slide/ball/free joints, sites, and spatial
+tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite; on the
+geom's own body and inside the surface it selects MuJoCo's inside wrapping, `Model.wrap_inside`,
+kernels/inside.py; on another body it is read at each pose in the geom frame, as MuJoCo does,
+and must be outside the surface at qpos0) and pulleys (a path may start with one). MuJoCo's
+capstan friction coefficients (``wrap_capstan``) are kept as data (`Model.path_capstan`).
+Anything else that changes tendon kinematics (fixed tendons, spool wraps, wrapping chains,
+other wrap geoms, a sidesite on another body inside the surface at qpos0) is refused with a
+ValueError naming the file, the tendon (1-based, and its name), the path element (1-based),
+its kind and geom / site / joint, the reason and what to do instead; the message counts the
+model's other refused path elements by kind and names their tendons.
 """
 
 from __future__ import annotations
@@ -73,10 +78,17 @@ def load_mjcf(source: Any) -> Model:
         The `Model`: all bodies, joints and sites; the sphere/cylinder geoms used by tendons as
         wrap surfaces (in order of first use); every tendon (all must be spatial).
 
+    Mocap bodies: a mocap body's pose is model data in MuJoCo (``mocap_pos`` / ``mocap_quat``),
+    not a function of q; it is loaded as a fixed body at its default mocap pose (the compiled
+    ``body_pos`` / ``body_quat``, world frame), listed in `Model.body_mocap`. A tendon attached
+    below one follows that pose; to move the body, change the model's `body_pos` / `body_quat`
+    rows of it (leaves, differentiable).
+
     Raises:
-        ValueError: naming the file and the tendon (name or 1-based index) / joint / body and
-            the element that is not supported (fixed tendons, other wrap geoms, sidesites
-            on another body, mocap bodies, unknown joint types).
+        ValueError: naming the file and the tendon (name or 1-based index), the path element
+            (1-based), its kind and what to do instead, for what is not supported (fixed
+            tendons, spool wraps, wrapping chains, other wrap geoms, a sidesite on another
+            body inside its surface at qpos0), or the joint of an unknown joint type.
     """
     import mujoco
 
@@ -87,24 +99,32 @@ def load_mjcf(source: Any) -> Model:
         raise ValueError(f"{where}: {msg}")
 
     body_names = [_name(m, OBJ.mjOBJ_BODY, i) for i in range(m.nbody)]
-    for i in range(m.nbody):
-        if m.body_mocapid[i] >= 0:
-            fail(f"{_label('body', body_names[i], i)}: mocap bodies are not supported")
+    # Mocap bodies (children of the world, no joints): their pose is model data (mocap_pos,
+    # mocap_quat), whose defaults are the compiled body_pos / body_quat (world frame): the
+    # Model holds them as fixed bodies there (`Model.body_mocap`).
+    body_mocap = [bool(m.body_mocapid[i] >= 0) for i in range(m.nbody)]
     jnt_names = [_name(m, OBJ.mjOBJ_JOINT, i) for i in range(m.njnt)]
     jnt_type = []
     for j in range(m.njnt):
         t = int(m.jnt_type[j])
         if not 0 <= t < len(JOINT_TYPES):
-            fail(f"{_label('joint', jnt_names[j], j)}: joint type {t} is not supported")
+            fail(
+                f"{_label('joint', jnt_names[j], j)}: joint type {t} is not supported: use "
+                "hinge, slide, ball or free joints"
+            )
         jnt_type.append(JOINT_TYPES[t])  # mjtJoint: FREE=0, BALL=1, SLIDE=2, HINGE=3
 
     geom_names = [_name(m, OBJ.mjOBJ_GEOM, i) for i in range(m.ngeom)]
     site_names = [_name(m, OBJ.mjOBJ_SITE, i) for i in range(m.nsite)]
     W = mujoco.mjtWrap
     G = mujoco.mjtGeom
+    spool = int(getattr(W, "mjWRAP_SPOOL", -100))  # MuJoCo >= 4.2
+    geomlike = {int(W.mjWRAP_SPHERE), int(W.mjWRAP_CYLINDER), spool}
     surf_of: dict[int, int] = {}
     pulleys: list[float] = []
     tendons = []
+    capstan: list[float] = []
+    cross: list[tuple[int, int, int, str]] = []  # (sidesite, geom, tendon, element label)
     tendon_names = [_name(m, OBJ.mjOBJ_TENDON, i) for i in range(m.ntendon)]
     refused: list[tuple[int, str, str]] = []  # (tendon, kind, message) of every refusal
     for t in range(m.ntendon):
@@ -114,6 +134,8 @@ def load_mjcf(source: Any) -> Model:
         for k in range(adr, adr + num):
             el = f"{tl}, path element {k - adr + 1}"
             wt, obj, prm = int(m.wrap_type[k]), int(m.wrap_objid[k]), float(m.wrap_prm[k])
+            prev_geom = k > adr and int(m.wrap_type[k - 1]) in geomlike
+            next_geom = k + 1 < adr + num and int(m.wrap_type[k + 1]) in geomlike
             if wt == W.mjWRAP_JOINT:
                 msg = f"fixed tendons (joint {jnt_names[obj]!r}) are not supported, only spatial"
                 refused.append((t, "fixed tendon", f"{el}: {msg}"))
@@ -123,34 +145,63 @@ def load_mjcf(source: Any) -> Model:
             elif wt == W.mjWRAP_PULLEY:
                 path.append(PathElement("pulley", len(pulleys)))
                 pulleys.append(prm)
+            elif wt == spool:
+                gl = _label("geom", geom_names[obj], obj)
+                msg = (
+                    f"spool wrap: {gl} is a spool (a cylinder on a hinge that the tendon winds "
+                    "around by any number of turns, MuJoCo's mjWRAP_SPOOL, the geom's `turns` "
+                    "attribute), which is not supported: remove `turns` and give the geom a "
+                    "sidesite to wrap it as an ordinary cylinder (less than one turn), or model "
+                    "the wound length as a fixed tendon on the drum's hinge (coef = radius)"
+                )
+                refused.append((t, "spool wrap", f"{el}: {msg}"))
             elif wt in (W.mjWRAP_SPHERE, W.mjWRAP_CYLINDER):
                 gl = _label("geom", geom_names[obj], obj)
+                if prev_geom:
+                    continue  # a later geom of a wrapping chain (or a spool's idler): refused
+                if next_geom:
+                    nxt = int(m.wrap_objid[k + 1])
+                    msg = (
+                        f"wrapping chain: {gl} is followed by "
+                        f"{_label('geom', geom_names[nxt], nxt)} with no site between them "
+                        "(MuJoCo's wrapping chain of idlers), which is not supported: put a "
+                        "site between consecutive wrap geoms (the tendon then passes through "
+                        "it), or use one wrap geom per site-to-site segment"
+                    )
+                    refused.append((t, "wrapping chain", f"{el}: {msg}"))
+                    continue
                 gt = int(m.geom_type[obj])
                 if gt not in (G.mjGEOM_SPHERE, G.mjGEOM_CYLINDER):
                     kind = G(gt).name.removeprefix("mjGEOM_").lower()
-                    msg = f"wrap {gl} is a {kind}, not a sphere or cylinder"
+                    msg = (
+                        f"{kind} wrap geom: {gl} is a {kind}, not a sphere or cylinder: use a "
+                        "sphere or cylinder geom as the wrap surface"
+                    )
                     refused.append((t, f"{kind} wrap geom", f"{el}: {msg}"))
                     continue
                 side = int(round(prm))
-                if side >= 0:
-                    sl = _label("sidesite", site_names[side], side)
-                    if m.site_bodyid[side] != m.geom_bodyid[obj]:
-                        msg = (
-                            f"{sl} is not on the body of its wrap {gl}: sidesites on another "
-                            f"body are not supported"
-                        )
-                        refused.append((t, "sidesite on another body", f"{el}: {msg}"))
-                        continue
-                    # A sidesite inside the surface (a fixed point in the geom frame, same
-                    # body) selects MuJoCo's inside wrapping: the Model derives it
-                    # (`Model.wrap_inside`) from the same arrays.
+                if side >= 0 and m.site_bodyid[side] != m.geom_bodyid[obj]:
+                    # A sidesite on another body is read at each pose in the geom frame (as
+                    # MuJoCo does); MuJoCo's inside rule is decided per pose, so one inside
+                    # the surface at qpos0 is refused below.
+                    cross.append((side, obj, t, el))
+                # A sidesite inside the surface on the geom's own body (a fixed point in the
+                # geom frame) selects MuJoCo's inside wrapping: the Model derives it
+                # (`Model.wrap_inside`) from the same arrays.
                 if obj not in surf_of:
                     surf_of[obj] = len(surf_of)
                 path.append(PathElement("wrap", surf_of[obj], side))
             else:
-                refused.append((t, f"wrap type {wt}", f"{el}: wrap type {wt} is not supported"))
+                msg = (
+                    f"wrap type {wt}: not a site, pulley, sphere or cylinder, which is not "
+                    "supported: route the tendon through sites and sphere or cylinder geoms"
+                )
+                refused.append((t, f"wrap type {wt}", f"{el}: {msg}"))
         tendons.append(tuple(path))
+        capstan += [float(c) for c in m.wrap_capstan[adr : adr + num]]
+    refused += _inside_at_qpos0(m, cross, site_names, geom_names, body_names)
     if refused:
+        refused.sort(key=lambda r: r[0])
         fail(refused[0][2] + _more(refused[1:], tendon_names))
 
     geoms = list(surf_of)
@@ -160,6 +211,7 @@ def load_mjcf(source: Any) -> Model:
             body_parent=[-1] + [int(p) for p in m.body_parentid[1:]],
             body_pos=m.body_pos,
             body_quat=m.body_quat,
+            body_mocap=body_mocap,
             jnt_type=jnt_type,
             jnt_body=m.jnt_bodyid,
             jnt_axis=m.jnt_axis,
@@ -177,6 +229,7 @@ def load_mjcf(source: Any) -> Model:
             wrap_radius=[float(m.geom_size[g, 0]) for g in geoms],
             pulley_divisor=pulleys,
             tendons=tendons,
+            path_capstan=capstan,
             body_names=body_names,
             jnt_names=jnt_names,
             site_names=site_names,
@@ -185,6 +238,35 @@ def load_mjcf(source: Any) -> Model:
         )
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from e
+
+
+def _inside_at_qpos0(m, cross, site_names, geom_names, body_names):
+    """Refusals of the sidesites on another body than their wrap geom that lie inside the
+    surface at qpos0 (MuJoCo's test in mju_wrap: |s| < radius, s the sidesite in the geom
+    frame): MuJoCo wraps inside at the poses where such a sidesite is inside, which a `Model`
+    (`wrap_inside`, static) cannot follow."""
+    if not cross:
+        return []
+    import mujoco
+
+    d = mujoco.MjData(m)  # qpos = qpos0, mocap bodies at their default pose
+    mujoco.mj_kinematics(m, d)
+    out = []
+    for side, g, t, el in cross:
+        s = d.geom_xmat[g].reshape(3, 3).T @ (d.site_xpos[side] - d.geom_xpos[g])
+        r = float(m.geom_size[g, 0])
+        if np.linalg.norm(s) < r:
+            sb, gb = int(m.site_bodyid[side]), int(m.geom_bodyid[g])
+            msg = (
+                f"sidesite inside its wrap geom on another body: "
+                f"{_label('sidesite', site_names[side], side)} (body {body_names[sb]!r}) is "
+                f"inside {_label('geom', geom_names[g], g)} (body {body_names[gb]!r}) at qpos0 "
+                f"(|s| = {np.linalg.norm(s):.6g} < radius {r:.6g}): MuJoCo's inside wrapping is "
+                "decided per pose for such a sidesite, which is not supported: move the "
+                "sidesite onto the geom's body (a fixed inside wrap) or outside the surface"
+            )
+            out.append((t, "sidesite inside on another body", f"{el}: {msg}"))
+    return out
 
 
 def _more(rest: list[tuple[int, str, str]], tendon_names: list[str]) -> str:

@@ -4,7 +4,9 @@ The file holds what the `Model` holds: the body tree (``pos``, ``quat``), the jo
 anchor ``pos``, ``axis``, ``ref`` = qpos0 of hinges and slides, ``range`` where limited), the
 sites (``pos``, ``quat``), the wrap surfaces as cylinder / sphere geoms (``size``, ``pos``,
 ``quat``; no contacts) and the spatial tendons (sites, wrap geoms with their sidesites, pulleys
-with their divisors), in the model's order, with ``<compiler angle="radian"/>``. MuJoCo compiles
+with their divisors, nonzero `Model.path_capstan` as ``capstan``), in the model's order, with
+``<compiler angle="radian"/>``; mocap bodies (`Model.body_mocap`) with ``mocap="true"`` at their
+``pos`` / ``quat`` (MuJoCo's default mocap pose). MuJoCo compiles
 it to the same kinematics and the same ten_length / ten_J as the `Model` where MuJoCo's
 memoryless wrap is the carried one (tests/test_save_mjcf.py), so a wrapjax model can be
 simulated and viewed in MuJoCo.
@@ -14,8 +16,10 @@ than the world gets an ``<inertial>`` of mass `NOMINAL_MASS` and diagonal inerti
 `NOMINAL_INERTIA` (a `Model` has no inertia; MuJoCo needs one for moving bodies); a cylinder's
 half-length (MuJoCo's wrap treats the cylinder as infinite, like the kernel) is chosen to cover
 the sites of the cylinder's own body (at least twice the radius); site sizes and tendon widths
-scale with the model. MuJoCo's reference configuration of a ball joint is the identity and that
-of a free joint its body's pose; a `Model`'s `qpos0` entries of those joints (which the
+scale with the model; a tendon with capstan friction gets ``stiffness`` `NOMINAL_STIFFNESS`
+(MuJoCo compiles capstan friction only on a tendon with a stiffness or an actuator; a `Model`
+has no tendon dynamics, and the stiffness changes no length or ten_J). MuJoCo's reference
+configuration of a ball joint is the identity and that of a free joint its body's pose; a `Model`'s `qpos0` entries of those joints (which the
 kinematics never uses) are not written.
 
 Refused with a ValueError naming the body / joint / tendon: a body order that is not MuJoCo's
@@ -38,10 +42,11 @@ import numpy as np
 
 from wrapjax._src.tree.model import Model
 
-__all__ = ["NOMINAL_INERTIA", "NOMINAL_MASS", "mjcf_xml", "save_mjcf"]
+__all__ = ["NOMINAL_INERTIA", "NOMINAL_MASS", "NOMINAL_STIFFNESS", "mjcf_xml", "save_mjcf"]
 
 NOMINAL_MASS = 1.0
 NOMINAL_INERTIA = 1e-3
+NOMINAL_STIFFNESS = 1.0
 
 
 def _num(x: Any) -> str:
@@ -82,7 +87,7 @@ def _concrete(model: Model) -> dict[str, np.ndarray]:
     arrays = {}
     for k in (
         "body_pos body_quat jnt_axis jnt_pos jnt_range qpos0 site_pos site_quat wrap_pos "
-        "wrap_quat wrap_radius pulley_divisor"
+        "wrap_quat wrap_radius pulley_divisor path_capstan"
     ).split():
         v = getattr(model, k)
         if isinstance(v, jax.core.Tracer):
@@ -234,9 +239,10 @@ def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:
             emit_body(c, ind)
 
     def emit_body(b: int, ind: str) -> None:
+        mocap = ' mocap="true"' if model.body_mocap[b] else ""
         lines.append(
             f'{ind}<body name={quoteattr(body_n[b])} pos="{_vec(arr["body_pos"][b])}" '
-            f'quat="{_vec(arr["body_quat"][b])}">'
+            f'quat="{_vec(arr["body_quat"][b])}"{mocap}>'
         )
         inner = ind + "  "
         i3 = _num(NOMINAL_INERTIA)
@@ -260,14 +266,19 @@ def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:
     if model.ntendon:
         out.append("  <tendon>")
         width = _num(0.003 * scale)
+        adr = 0
         for t, path in enumerate(model.tendons):
-            out.append(f'    <spatial name={quoteattr(ten_n[t])} width="{width}">')
-            for e in path:
+            cap = arr["path_capstan"][adr : adr + len(path)]
+            adr += len(path)
+            stiff = f' stiffness="{_num(NOMINAL_STIFFNESS)}"' if np.any(cap) else ""
+            out.append(f'    <spatial name={quoteattr(ten_n[t])} width="{width}"{stiff}>')
+            for e, c in zip(path, cap, strict=True):
+                mu = f' capstan="{_num(c)}"' if c else ""
                 if e.kind == "site":
-                    out.append(f"      <site site={quoteattr(site_n[e.index])}/>")
+                    out.append(f"      <site site={quoteattr(site_n[e.index])}{mu}/>")
                 elif e.kind == "wrap":
                     side = f" sidesite={quoteattr(site_n[e.sidesite])}" if e.sidesite >= 0 else ""
-                    out.append(f"      <geom geom={quoteattr(wrap_n[e.index])}{side}/>")
+                    out.append(f"      <geom geom={quoteattr(wrap_n[e.index])}{side}{mu}/>")
                 else:
                     d = _num(arr["pulley_divisor"][e.index])
                     out.append(f'      <pulley divisor="{d}"/>')

@@ -16,8 +16,16 @@ The model follows MuJoCo's conventions (mjModel's fields of the same names):
 * wrap surfaces: geoms of type "cylinder" (axis = local z) or "sphere": `wrap_body`,
   `wrap_pos`, `wrap_quat` (geom frame in the body frame), `wrap_radius`;
 * tendons: each an ordered path of `PathElement`s, as MuJoCo's spatial tendons: sites, wrap
-  surfaces between two sites (optionally with a sidesite), and pulleys that start a new branch
-  whose lengths are divided by the pulley's divisor (`pulley_divisor`).
+  surfaces between two sites (optionally with a sidesite, on any body), and pulleys that start a
+  new branch whose lengths are divided by the pulley's divisor (`pulley_divisor`; a path may
+  start with a pulley: its first branch is divided by it, as MuJoCo's mj_tendon does);
+  `path_capstan` holds MuJoCo's capstan friction coefficient of each path element (data only:
+  friction does not change the kinematics);
+* mocap bodies (`body_mocap`): children of the world without joints whose pose is model data
+  (MuJoCo's mocap_pos / mocap_quat), not a function of q: the `Model` holds them as fixed
+  bodies at `body_pos` / `body_quat` (MuJoCo's default mocap pose, world frame). Whatever is
+  attached below one (sites, surfaces, child bodies, tendons) follows that pose; to move it,
+  change those leaves.
 
 Arrays are the pytree's leaves (differentiable: body offsets, joint axes and anchors, site
 positions, radii, ...); the structure (parents, joint types and addresses, tendon paths, names)
@@ -100,9 +108,11 @@ _LEAVES = (
     "wrap_quat",
     "wrap_radius",
     "pulley_divisor",
+    "path_capstan",
 )
 _STATIC = (
     "body_parent",
+    "body_mocap",
     "jnt_type",
     "jnt_body",
     "jnt_limited",
@@ -185,14 +195,28 @@ class Model:
         wrap_pos, wrap_quat: (nsurf, 3), (nsurf, 4) wrap-surface frames in their bodies.
         wrap_radius: (nsurf,) radii.
         pulley_divisor: (npulley,) divisors (> 0).
+        path_capstan: (npath,) MuJoCo's capstan friction coefficient (``wrap_capstan``, >= 0)
+            of every path element, tendon by tendon in path order (npath = the total path
+            length; MuJoCo's "wraps" are path elements). Data only, not used by the
+            kinematics: 0 on pulleys, on a tendon's first and last element and in tendons
+            with pulleys (MuJoCo's rules).
         body_parent: parent of each body (-1 for the world).
+        body_mocap: per body, whether it is a mocap body (a child of the world without
+            joints, fixed at its `body_pos` / `body_quat`; see the module doc).
         jnt_type, jnt_body, jnt_limited: per-joint type, body and whether limited.
         site_body, wrap_body, wrap_type: per-site body; per-surface body and type.
         tendons: per tendon, its path as a tuple of `PathElement`.
         wrap_inside: per wrap segment (`wrap_segments` order), whether it is one of MuJoCo's
             inside wraps: its sidesite is on the surface's body and inside the surface, ``|s| <
             radius`` with ``s`` the sidesite in the surface frame (kernels/inside.py). Derived by
-            the constructor from the arrays (static: a transformed model keeps it).
+            the constructor from the arrays (static: a transformed model keeps it). A sidesite
+            on another body than its surface (MuJoCo's arm26 keeps them in the world body for
+            cylinders on the moving arm) is read at each pose in the surface frame, as MuJoCo
+            does, and always takes the outside rule: MuJoCo decides inside-ness per pose, and
+            at a pose where such a sidesite lies inside the surface (MuJoCo then wraps inside)
+            the memoryless state's ``ok`` is False there (the kernels' `check_sidesite`
+            raises a ValueError instead where they run on concrete, untraced inputs).
+            `load_mjcf` refuses one that is inside at qpos0.
         body_names, jnt_names, site_names, wrap_names, tendon_names: names for messages.
     """
 
@@ -208,7 +232,9 @@ class Model:
     wrap_quat: jax.Array
     wrap_radius: jax.Array
     pulley_divisor: jax.Array
+    path_capstan: jax.Array
     body_parent: tuple[int, ...]
+    body_mocap: tuple[bool, ...]
     jnt_type: tuple[str, ...]
     jnt_body: tuple[int, ...]
     jnt_limited: tuple[bool, ...]
@@ -229,6 +255,7 @@ class Model:
         body_parent,
         body_pos,
         body_quat,
+        body_mocap=None,
         jnt_type=(),
         jnt_body=(),
         jnt_axis=None,
@@ -246,6 +273,7 @@ class Model:
         wrap_radius=None,
         pulley_divisor=(),
         tendons=(),
+        path_capstan=None,
         body_names=None,
         jnt_names=None,
         site_names=None,
@@ -290,6 +318,22 @@ class Model:
                         f"joint {self.jnt_names[i]!r}: a free joint must be its body's only joint"
                     )
         s(self, "jnt_body", jb)
+        mocap = (False,) * nbody if body_mocap is None else tuple(bool(v) for v in body_mocap)
+        if len(mocap) != nbody:
+            raise ValueError(f"body_mocap: expected {nbody} entries, got {len(mocap)}")
+        for i, is_mocap in enumerate(mocap):
+            if not is_mocap:
+                continue
+            name = self.body_names[i]
+            if i == 0 or parent[i] != 0:
+                raise ValueError(
+                    f"body_mocap[{i}] (body {name!r}): a mocap body must be a child of the world"
+                )
+            if i in jb:
+                raise ValueError(
+                    f"body_mocap[{i}] (body {name!r}): a mocap body cannot have joints"
+                )
+        s(self, "body_mocap", mocap)
         nq = sum(_NQ[t] for t in jt)
         z3 = np.zeros((njnt, 3))
         axis = _arr(
@@ -377,6 +421,7 @@ class Model:
         for t, path in enumerate(paths):
             _check_path(self, t, path, nsite, nsurf, npul)
         s(self, "tendons", paths)
+        s(self, "path_capstan", _capstan(self, path_capstan))
         s(self, "wrap_inside", _wrap_inside(self))
 
     # ----- sizes -----------------------------------------------------------------------
@@ -450,11 +495,15 @@ def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -
             if prev != "site" or nxt != "site":
                 raise ValueError(f"{where}: a wrap surface must sit between two sites")
         if e.kind == "pulley":
-            if k == 0 or k == len(path) - 1:
-                raise ValueError(f"{where}: a pulley cannot start or end a tendon")
-            if path[k + 1].kind != "site" or path[k - 1].kind != "site":
+            # MuJoCo accepts a pulley first: it divides the first branch (mj_tendon).
+            if k == len(path) - 1:
+                raise ValueError(f"{where}: a pulley cannot end a tendon")
+            if path[k + 1].kind != "site" or (k > 0 and path[k - 1].kind != "site"):
                 raise ValueError(f"{where}: a pulley must sit between two sites")
-    if path[0].kind != "site" or path[-1].kind != "site":
+            if k == 0 and len(path) < 3:
+                raise ValueError(f"{where}: a pulley must be followed by two sites")
+    first = path[1] if path[0].kind == "pulley" else path[0]
+    if first.kind != "site" or path[-1].kind != "site":
         raise ValueError(f"{label}: a spatial tendon must start and end with a site")
 
 
@@ -481,6 +530,30 @@ def _plan(model: Model):
                 straight.append(StraightSegment(t, e0.index, e1.index, pulley))
                 j += 1
     return tuple(straight), tuple(wraps)
+
+
+def _capstan(model: Model, x) -> jax.Array:
+    """Validated `path_capstan` (zeros when None): finite, >= 0, and 0 where MuJoCo allows no
+    capstan friction (pulleys, a tendon's end elements, tendons with pulleys)."""
+    n = sum(len(p) for p in model.tendons)
+    c = _arr(np.zeros(n) if x is None else np.asarray(x, dtype=float).reshape(-1), (n,),
+             "path_capstan")  # fmt: skip
+    vals = np.asarray(c, np.float64)
+    k = 0
+    for t, path in enumerate(model.tendons):
+        has_pulley = any(e.kind == "pulley" for e in path)
+        for j, e in enumerate(path):
+            v = float(vals[k + j])
+            where = f"path_capstan[{k + j}] ({model.tendon_label(t)}, element {j + 1})"
+            if v < 0:
+                raise ValueError(f"{where} = {v}: expected >= 0")
+            if v and (e.kind == "pulley" or j in (0, len(path) - 1) or has_pulley):
+                raise ValueError(
+                    f"{where} = {v}: MuJoCo allows capstan friction only on the interior sites "
+                    "and wrap surfaces of a tendon without pulleys"
+                )
+        k += len(path)
+    return c
 
 
 def _quat_mat(q: np.ndarray) -> np.ndarray:

@@ -19,8 +19,8 @@ the sites of the cylinder's own body (at least twice the radius); site sizes and
 scale with the model; a tendon with capstan friction gets ``stiffness`` `NOMINAL_STIFFNESS`
 (MuJoCo compiles capstan friction only on a tendon with a stiffness or an actuator; a `Model`
 has no tendon dynamics, and the stiffness changes no length or ten_J). MuJoCo's reference
-configuration of a ball joint is the identity and that of a free joint its body's pose; a `Model`'s `qpos0` entries of those joints (which the
-kinematics never uses) are not written.
+configuration of a ball joint is the identity and that of a free joint its body's pose; a
+`Model`'s `qpos0` entries of those joints (which the kinematics never uses) are not written.
 
 Refused with a ValueError naming the body / joint / tendon: a body order that is not MuJoCo's
 (depth first, children in order: MuJoCo would renumber bodies, joints and qpos); a free joint on

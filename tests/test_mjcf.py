@@ -87,25 +87,24 @@ def test_loads_from_a_file(tmp_path):
             "",
             r"tendon 1 \('fx'\), path element 1: fixed tendons \(joint 'j'\)",
         ),
-        (
-            '<spatial><site site="w0"/><geom geom="cyl" sidesite="far"/><site site="s1"/>'
-            "</spatial>",
-            "",
-            r"tendon 1, path element 2: sidesite .*'far'.* another body",
-        ),
-        (
-            '<spatial><site site="w0"/><site site="s1"/></spatial>',
-            'mocap="true"',
-            r"body 2 \('b'\): mocap bodies are not supported",
-        ),
     ],
 )
 def test_refuses_unsupported_features_by_name(tendon, body_attr, match):
     src = xml(tendon, body_attr)
-    if body_attr:  # a mocap body cannot have joints
-        src = src.replace('<joint name="j" type="hinge" axis="0 0 1"/>', "")
     with pytest.raises(ValueError, match=match):
         wj.load_mjcf(src)
+
+
+def test_sidesites_on_other_bodies_and_mocap_bodies_load():
+    """Once refused; now loaded (tests/test_loader_cases.py compares them with MuJoCo)."""
+    src = xml('<spatial><site site="w0"/><geom geom="cyl" sidesite="far"/><site site="s1"/>'
+              "</spatial>")  # fmt: skip
+    model = wj.load_mjcf(src)
+    assert model.tendons[0][1].sidesite == model.site_names.index("far")
+    assert model.wrap_inside == (False,)
+    src = xml('<spatial><site site="w0"/><site site="s1"/></spatial>', 'mocap="true"')
+    src = src.replace('<joint name="j" type="hinge" axis="0 0 1"/>', "")  # mocap: no joints
+    assert wj.load_mjcf(src).body_mocap == (False, True, False)
 
 
 def test_other_geom_types_in_tendons_are_refused_by_mujoco_or_us():

@@ -120,6 +120,8 @@ def load_mjcf(source: Any) -> Model:
     G = mujoco.mjtGeom
     spool = int(getattr(W, "mjWRAP_SPOOL", -100))  # MuJoCo >= 4.2
     geomlike = {int(W.mjWRAP_SPHERE), int(W.mjWRAP_CYLINDER), spool}
+    # MuJoCo >= 4.2: capstan friction per path element (older versions have none)
+    wrap_capstan = getattr(m, "wrap_capstan", np.zeros(m.nwrap))
     surf_of: dict[int, int] = {}
     pulleys: list[float] = []
     tendons = []
@@ -137,7 +139,10 @@ def load_mjcf(source: Any) -> Model:
             prev_geom = k > adr and int(m.wrap_type[k - 1]) in geomlike
             next_geom = k + 1 < adr + num and int(m.wrap_type[k + 1]) in geomlike
             if wt == W.mjWRAP_JOINT:
-                msg = f"fixed tendons (joint {jnt_names[obj]!r}) are not supported, only spatial"
+                msg = (
+                    f"fixed tendons (joint {jnt_names[obj]!r}) are not supported, only spatial: "
+                    "load a model without its fixed tendons"
+                )
                 refused.append((t, "fixed tendon", f"{el}: {msg}"))
                 break  # a fixed tendon's elements are all joints: one refusal per tendon
             elif wt == W.mjWRAP_SITE:
@@ -198,7 +203,7 @@ def load_mjcf(source: Any) -> Model:
                 )
                 refused.append((t, f"wrap type {wt}", f"{el}: {msg}"))
         tendons.append(tuple(path))
-        capstan += [float(c) for c in m.wrap_capstan[adr : adr + num]]
+        capstan += [float(c) for c in wrap_capstan[adr : adr + num]]
     refused += _inside_at_qpos0(m, cross, site_names, geom_names, body_names)
     if refused:
         refused.sort(key=lambda r: r[0])

@@ -128,9 +128,12 @@ def check_lengths(
     noun: str,
     label: Callable[[int], str],
     error: ErrorFactory,
+    positive: Any = None,
 ) -> None:
     """Measured lengths: shape `(count,)` (ndim 1) or `(T, count)` with T >= 1 (ndim 2), every
-    value finite and > 0 (values checked only when concrete).
+    value finite and > 0 (values checked only when concrete; with `positive`, a (count,) bool
+    sequence, only the cables/tendons it marks must be > 0: a fixed tendon's length, a sum of
+    coefficients times joint values, can be any number).
 
     Args:
         lengths: the array.
@@ -150,7 +153,8 @@ def check_lengths(
     if isinstance(lengths, jax.core.Tracer):
         return
     arr = np.asarray(lengths, dtype=np.float64)
-    for bad, what in ((~np.isfinite(arr), "non-finite"), (arr <= 0, "non-positive")):
+    pos = np.ones(count, bool) if positive is None else np.asarray(positive, bool)
+    for bad, what in ((~np.isfinite(arr), "non-finite"), ((arr <= 0) & pos, "non-positive")):
         if bad.any():
             idx = np.argwhere(bad)[0]
             i = int(idx[-1])

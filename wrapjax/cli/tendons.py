@@ -83,9 +83,10 @@ def add_parser(sub) -> None:
         "tendons",
         help="tendon lengths and moment arms of an MJCF model along its joints",
         description="Loads a MuJoCo MJCF model (spatial tendons over sites, cylinders, spheres "
-        "and pulleys) and writes, per sample and tendon, the length, the moment arm about "
-        "every degree of freedom (" + MOMENT_ARM_NOTE + "), the carried state of each wrap "
-        "(side +1/-1 or 0 straight, turns, wrap angle) and valid, next to MuJoCo's memoryless "
+        "and pulleys; fixed tendons over hinge/slide joints) and writes, per sample and tendon, "
+        "the length, the moment arm about every degree of freedom (" + MOMENT_ARM_NOTE + "), "
+        "the carried state of each wrap (side +1/-1 or 0 straight, turns, wrap angle) and "
+        "valid, next to MuJoCo's memoryless "
         "choice at the same q (mujoco_side, mujoco_length, mujoco_moment_arm). The trajectory "
         "is a CSV (--trajectory) or by default a sweep of each hinge/slide joint over its range "
         "(jnt_range if limited, else qpos0 +- pi rad or +- 0.1 length unit) with the others at "

@@ -4,7 +4,8 @@ MuJoCo's compiler does the parsing (defaults, includes, frames, angle units); th
 from the compiled mjModel's arrays. Supported: bodies, hinge/slide/ball/free joints, sites, and
 spatial tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite on
 the geom's own body: outside the surface it picks the side; inside it, MuJoCo's inside wrapping,
-`Model.wrap_inside`, kernels/inside.py) and pulleys. Anything else that changes tendon
+`Model.wrap_inside`, kernels/inside.py) and pulleys, and fixed tendons (joint elements with
+their coefficients, `Model.fixed_coef`). Anything else that changes tendon
 kinematics is refused with a ValueError naming the file, the tendon (1-based, and its name),
 the path element (1-based) and the geom / site / joint, with the reason; the message counts
 the model's other refused path elements by kind and names their tendons.
@@ -71,12 +72,13 @@ def load_mjcf(source: Any) -> Model:
 
     Returns:
         The `Model`: all bodies, joints and sites; the sphere/cylinder geoms used by tendons as
-        wrap surfaces (in order of first use); every tendon (all must be spatial).
+        wrap surfaces (in order of first use); every tendon, spatial and fixed, in MuJoCo's
+        order.
 
     Raises:
         ValueError: naming the file and the tendon (name or 1-based index) / joint / body and
-            the element that is not supported (fixed tendons, other wrap geoms, sidesites
-            on another body, mocap bodies, unknown joint types).
+            the element that is not supported (other wrap geoms, sidesites on another body,
+            mocap bodies, unknown joint types).
     """
     import mujoco
 
@@ -104,6 +106,7 @@ def load_mjcf(source: Any) -> Model:
     G = mujoco.mjtGeom
     surf_of: dict[int, int] = {}
     pulleys: list[float] = []
+    coefs: list[float] = []  # the fixed tendons' joint coefficients (wrap_prm), path order
     tendons = []
     tendon_names = [_name(m, OBJ.mjOBJ_TENDON, i) for i in range(m.ntendon)]
     refused: list[tuple[int, str, str]] = []  # (tendon, kind, message) of every refusal
@@ -114,10 +117,9 @@ def load_mjcf(source: Any) -> Model:
         for k in range(adr, adr + num):
             el = f"{tl}, path element {k - adr + 1}"
             wt, obj, prm = int(m.wrap_type[k]), int(m.wrap_objid[k]), float(m.wrap_prm[k])
-            if wt == W.mjWRAP_JOINT:
-                msg = f"fixed tendons (joint {jnt_names[obj]!r}) are not supported, only spatial"
-                refused.append((t, "fixed tendon", f"{el}: {msg}"))
-                break  # a fixed tendon's elements are all joints: one refusal per tendon
+            if wt == W.mjWRAP_JOINT:  # a fixed tendon (MuJoCo: hinge / slide joints only)
+                path.append(PathElement("joint", obj))
+                coefs.append(prm)
             elif wt == W.mjWRAP_SITE:
                 path.append(PathElement("site", obj))
             elif wt == W.mjWRAP_PULLEY:
@@ -177,6 +179,7 @@ def load_mjcf(source: Any) -> Model:
             wrap_radius=[float(m.geom_size[g, 0]) for g in geoms],
             pulley_divisor=pulleys,
             tendons=tendons,
+            fixed_coef=coefs,
             body_names=body_names,
             jnt_names=jnt_names,
             site_names=site_names,

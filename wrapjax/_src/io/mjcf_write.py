@@ -3,11 +3,11 @@
 The file holds what the `Model` holds: the body tree (``pos``, ``quat``), the joints (type,
 anchor ``pos``, ``axis``, ``ref`` = qpos0 of hinges and slides, ``range`` where limited), the
 sites (``pos``, ``quat``), the wrap surfaces as cylinder / sphere geoms (``size``, ``pos``,
-``quat``; no contacts) and the spatial tendons (sites, wrap geoms with their sidesites, pulleys
-with their divisors), in the model's order, with ``<compiler angle="radian"/>``. MuJoCo compiles
-it to the same kinematics and the same ten_length / ten_J as the `Model` where MuJoCo's
-memoryless wrap is the carried one (tests/test_save_mjcf.py), so a wrapjax model can be
-simulated and viewed in MuJoCo.
+``quat``; no contacts) and the tendons (spatial: sites, wrap geoms with their sidesites, pulleys
+with their divisors; fixed: ``<fixed>`` with each joint's ``coef``), in the model's order,
+with ``<compiler angle="radian"/>``. MuJoCo compiles it to the same kinematics and the same
+ten_length / ten_J as the `Model` where MuJoCo's memoryless wrap is the carried one
+(tests/test_save_mjcf.py), so a wrapjax model can be simulated and viewed in MuJoCo.
 
 What a `Model` does not hold is written as nominal values, documented here: every body other
 than the world gets an ``<inertial>`` of mass `NOMINAL_MASS` and diagonal inertia
@@ -82,7 +82,7 @@ def _concrete(model: Model) -> dict[str, np.ndarray]:
     arrays = {}
     for k in (
         "body_pos body_quat jnt_axis jnt_pos jnt_range qpos0 site_pos site_quat wrap_pos "
-        "wrap_quat wrap_radius pulley_divisor"
+        "wrap_quat wrap_radius pulley_divisor fixed_coef"
     ).split():
         v = getattr(model, k)
         if isinstance(v, jax.core.Tracer):
@@ -260,7 +260,15 @@ def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:
     if model.ntendon:
         out.append("  <tendon>")
         width = _num(0.003 * scale)
+        fixed = iter(model.fixed_elements)  # the joint elements, in path order
         for t, path in enumerate(model.tendons):
+            if model.tendon_type[t] == "fixed":
+                out.append(f"    <fixed name={quoteattr(ten_n[t])}>")
+                for e in path:
+                    c = _num(arr["fixed_coef"][next(fixed).coef])
+                    out.append(f'      <joint joint={quoteattr(jnt_n[e.index])} coef="{c}"/>')
+                out.append("    </fixed>")
+                continue
             out.append(f'    <spatial name={quoteattr(ten_n[t])} width="{width}">')
             for e in path:
                 if e.kind == "site":

@@ -1,8 +1,10 @@
-"""Spatial tendon lengths and Jacobians of a `Model`, assembled as MuJoCo's `mj_tendon` does.
+"""Tendon lengths and Jacobians of a `Model`, assembled as MuJoCo's `mj_tendon` does.
 
 A tendon's path is cut into pieces (see `Model.straight_segments` / `Model.wrap_segments`):
 straight site -> site pieces and site -> surface -> site wrap segments. Each piece's length is
 divided by the divisor of the pulley branch it belongs to (1 before the first pulley) and summed.
+A fixed tendon (a path of hinge / slide joints) adds ``coef * qpos`` per joint element to its
+length and ``coef`` to its ten_J at the joint's dof (`_fixed_indices`; raw qpos, as MuJoCo).
 Wrap segments are evaluated by the surface kernels (`wrapjax/_src/kernels/surface.py`) in the
 surface's local frame, for a given discrete state per wrap segment (`WrapSegmentState`, shapes
 (nwrap,)); `memoryless_wrap_state` gives MuJoCo's own choice at one configuration.
@@ -85,7 +87,7 @@ class TendonLengths(NamedTuple):
     Attributes:
         length: (ntendon,) tendon lengths, length unit.
         valid: (ntendon,) every wrap segment of the tendon admits its path (always True for a
-            tendon of sites and pulleys only).
+            tendon of sites and pulleys only, and for a fixed tendon).
         wrap_length: (nwrap,) length of each wrap segment (straight parts + arc), undivided.
         wrap_angle: (nwrap,) differentiable wrap angle of each wrap segment, rad.
         wrap_valid: (nwrap,) the kernel's `valid` of each wrap segment.
@@ -124,6 +126,18 @@ def _groups(model: Model) -> list[tuple[str, bool, np.ndarray]]:
             if idx:
                 out.append((kind, has_side, np.asarray(idx, dtype=np.int32)))
     return out
+
+
+def _fixed_indices(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Static (nfixed,) index arrays of the fixed tendons' joint elements (`fixed_elements`,
+    the order of `Model.fixed_coef`): tendon, qpos address and dof address of the joint."""
+    fe = model.fixed_elements
+    qadr, dadr = model.jnt_qposadr, model.jnt_dofadr
+    return (
+        np.asarray([f.tendon for f in fe], np.int64),
+        np.asarray([qadr[f.joint] for f in fe], np.int64),
+        np.asarray([dadr[f.joint] for f in fe], np.int64),
+    )
 
 
 def _divisors(model: Model, pulleys) -> jax.Array:
@@ -561,7 +575,8 @@ class JacobianEntries(NamedTuple):
 def tendon_jacobian_entries(model: Model) -> JacobianEntries:
     """The `JacobianEntries` of the model: the (tendon, dof) pairs where ten_J can be nonzero
     (a dof that moves a straight piece's ends differently; a dof moving both ends of every
-    piece of a tendon moves it rigidly and is left out), sorted row-major."""
+    piece of a tendon moves it rigidly and is left out; a fixed tendon's joints' dofs), sorted
+    row-major."""
     _, present, _ = _jacobian_entries(model)
     nv = max(model.nv, 1)
     return JacobianEntries(present // nv, present % nv, (model.ntendon, model.nv))
@@ -749,6 +764,14 @@ def _evaluate(
             out = ten_J[w.tendon]
             for d in set(straight) | set(wrapped):
                 c = jnp.where(is_w, wrapped.get(d, 0.0), straight.get(d, 0.0)) / div[k]
+                out[d] = out[d] + c if d in out else c
+    if model.fixed_elements:  # fixed tendons: coef * qpos per joint, ten_J = coef at its dof
+        ft, fq, fd = _fixed_indices(model)
+        for k in range(ft.size):
+            c = model.fixed_coef[k]
+            ten_L[ft[k]].append(c * q[fq[k]])
+            if jacobian:
+                out, d = ten_J[ft[k]], int(fd[k])
                 out[d] = out[d] + c if d in out else c
     L = (
         _rows([sum(parts[1:], parts[0]) if parts else None for parts in ten_L], batch, dt)
@@ -1057,13 +1080,15 @@ def _piece_plan(model: Model):
 
 def _jacobian_entries(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Static layout of ten_J's entries on the gathered path: per (piece, dof) pair (the
-    nonzeros of `_piece_plan`'s masks, row-major) its flat entry t * nv + d, the flat entries
-    that can be nonzero (sorted, (m,)), and per flat entry of (ntendon * nv) its index in
-    those (m for an entry that is always zero)."""
+    nonzeros of `_piece_plan`'s masks, row-major), then per joint element of the fixed tendons
+    (`_fixed_indices`), its flat entry t * nv + d, the flat entries that can be nonzero
+    (sorted, (m,)), and per flat entry of (ntendon * nv) its index in those (m for an entry
+    that is always zero)."""
     nt, nv = model.ntendon, model.nv
     *_, ten, _, _, _, sign = _piece_plan(model)
     pair_p, pair_d = np.nonzero(sign)
-    ids = ten[pair_p] * nv + pair_d
+    ft, _, fd = _fixed_indices(model)
+    ids = np.concatenate([ten[pair_p] * nv + pair_d, ft * nv + fd]).astype(np.int64)
     present = np.unique(ids)
     col = np.full(nt * nv, present.size, np.int64)
     col[present] = np.arange(present.size)
@@ -1121,6 +1146,10 @@ def _evaluate_gathered(
         div = _col(_divisors(model, [s.pulley for s in ss]), batch)
         parts_L.append(safe_norm_components(*d) / div)
         parts_t.append(np.asarray([s.tendon for s in ss], np.int64))
+    if model.fixed_elements:
+        ft, fq, fd = _fixed_indices(model)
+        parts_L.append(_col(model.fixed_coef, batch) * q[fq])
+        parts_t.append(ft)
     valid = jnp.ones((nt, *batch), bool)
     if ws:
         st, wp = _wrap_arrays(g, state)
@@ -1143,9 +1172,25 @@ def _evaluate_gathered(
         return TendonKinematics(tl, None, st)
     start, end, ten, divi, act, wk, sign = _piece_plan(model)
     ids, present, col = _jacobian_entries(model)
-    if not (nt and nv and start.size):
+    if not (nt and nv and present.size):
         shape = (present.size,) if entries else (nt, nv)
         return TendonKinematics(tl, jnp.zeros((*shape, *batch), dt), st)
+    # The fixed tendons' entries (their coefficients) follow the pieces' (`_jacobian_entries`).
+    nf = len(model.fixed_elements)
+    val_f = jnp.broadcast_to(_col(model.fixed_coef.astype(dt), batch), (nf, *batch))
+
+    def finish(val):
+        # Summed per entry that can be nonzero (myolegs: 356 of 80 x 28), then spread into
+        # ten_J (or, with `entries`, handed over as they are).
+        sums = _gather_sums(val, np.searchsorted(present, ids), present.size)
+        if entries:
+            return TendonKinematics(tl, sums, st)
+        zero = jnp.zeros((1, *batch), dt)
+        J = jnp.concatenate([sums, zero])[col].reshape(nt, nv, *batch)
+        return TendonKinematics(tl, J.astype(dt), st)
+
+    if not start.size:  # only fixed tendons move with the dofs
+        return finish(val_f)
     nsite = model.nsite
     if ws:
         sg = np.asarray([w.surface for w in ws], np.int64)
@@ -1191,14 +1236,7 @@ def _evaluate_gathered(
     # Stored before the sums: fused into the gathers, each pair's arithmetic was evaluated
     # once per entry of ten_J that reads it (myolegs: 36 % of the time in one loop).
     val = materialized(val, g.ref)
-    # Summed per entry that can be nonzero (myolegs: 356 of 80 x 28), then spread into ten_J
-    # (or, with `entries`, handed over as they are).
-    sums = _gather_sums(val, np.searchsorted(present, ids), present.size)
-    if entries:
-        return TendonKinematics(tl, sums, st)
-    zero = jnp.zeros((1, *batch), dt)
-    J = jnp.concatenate([sums, zero])[col].reshape(nt, nv, *batch)
-    return TendonKinematics(tl, J.astype(dt), st)
+    return finish(jnp.concatenate([val, val_f]) if nf else val)
 
 
 def _wrap_geometry_gathered(g: _Gathered) -> WrapGeometry:

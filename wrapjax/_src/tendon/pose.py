@@ -1,8 +1,8 @@
 """Joint coordinates from measured tendon lengths (general MJCF `Model`s, issue 10 item 5).
 
-The inverse of `tendon_rollout`: given measured lengths `L (ntendon,)` of a model's spatial
-tendons and a wrap state, find the configuration `q (nq,)` whose tendon lengths match, by a
-damped Gauss-Newton (Levenberg-Marquardt) iteration in the tangent space (nv): the step
+The inverse of `tendon_rollout`: given measured lengths `L (ntendon,)` of a model's tendons
+(spatial and fixed) and a wrap state, find the configuration `q (nq,)` whose tendon lengths
+match, by a damped Gauss-Newton (Levenberg-Marquardt) iteration in the tangent space (nv): the step
 `delta (nv,)` solves `(J^T J + mu s I) delta = -J^T r` with `J` the tendon Jacobian
 `ten_J = dL/dqvel` (`tendon_jacobian`, jacfwd through `integrate_pos`) and is applied as
 `q <- integrate_pos(q, delta)` (quaternions of ball and free joints stay unit).
@@ -502,6 +502,7 @@ def _check_lengths(model: Model, lengths: Any, name: str, ndim: int) -> None:
         noun="",
         label=model.tendon_label,
         error=_error,
+        positive=[k != "fixed" for k in model.tendon_type],
     )
 
 
@@ -578,7 +579,8 @@ def tendon_pose_from_lengths(
 
     Args:
         model: the model (`wrapjax.load_mjcf`).
-        lengths: (ntendon,) measured tendon lengths, length unit, > 0.
+        lengths: (ntendon,) measured tendon lengths, length unit, > 0 (a fixed tendon's:
+            any finite value, its unit that of its joints' qpos times its coefficients).
         state: a `TendonState` (nwrap,) (see above).
         q_guess: (nq,) starting qpos (clipped into the joint ranges).
         transitions: see above (static).

@@ -150,6 +150,7 @@ def robot_model(robot: Robot) -> Model:
             wrap_quat=jnp.asarray([[1.0, 0.0, 0.0, 0.0]], dt),
             wrap_radius=jnp.reshape(a, (1,)).astype(dt),
             pulley_divisor=jnp.zeros((0,), dt),
+            fixed_coef=jnp.zeros((0,), dt),
         )
     if not traced:
         with jax.ensure_compile_time_eval():

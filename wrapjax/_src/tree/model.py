@@ -17,7 +17,12 @@ The model follows MuJoCo's conventions (mjModel's fields of the same names):
   `wrap_pos`, `wrap_quat` (geom frame in the body frame), `wrap_radius`;
 * tendons: each an ordered path of `PathElement`s, as MuJoCo's spatial tendons: sites, wrap
   surfaces between two sites (optionally with a sidesite), and pulleys that start a new branch
-  whose lengths are divided by the pulley's divisor (`pulley_divisor`).
+  whose lengths are divided by the pulley's divisor (`pulley_divisor`); or, as MuJoCo's fixed
+  tendons, a path of "joint" elements only (hinge / slide joints), of length
+  ``sum_k fixed_coef[k] * qpos[jnt_qposadr[joint_k]]`` (raw qpos: MuJoCo does not subtract
+  qpos0) and constant ten_J, the coefficients at the joints' dofs. Spatial and fixed tendons
+  mix in one model, in MuJoCo's tendon order; `fixed_coef` holds one coefficient per "joint"
+  element, in tendon then path order (`Model.fixed_elements`).
 
 Arrays are the pytree's leaves (differentiable: body offsets, joint axes and anchors, site
 positions, radii, ...); the structure (parents, joint types and addresses, tendon paths, names)
@@ -37,6 +42,7 @@ import numpy as np
 __all__ = [
     "JOINT_TYPES",
     "WRAP_TYPES",
+    "FixedElement",
     "Model",
     "PathElement",
     "StraightSegment",
@@ -52,12 +58,14 @@ _UNIT_TOL = 1e-9
 
 
 class PathElement(NamedTuple):
-    """One element of a spatial tendon's path.
+    """One element of a tendon's path.
 
     Attributes:
-        kind: "site", "wrap" or "pulley".
-        index: site index ("site"), wrap-surface index ("wrap") or pulley index into
-            `Model.pulley_divisor` ("pulley").
+        kind: "site", "wrap" or "pulley" (spatial tendons), or "joint" (fixed tendons: every
+            element of a fixed tendon is a joint).
+        index: site index ("site"), wrap-surface index ("wrap"), pulley index into
+            `Model.pulley_divisor` ("pulley") or joint index ("joint", a hinge or slide; its
+            coefficient is the element's entry of `Model.fixed_coef`, see `fixed_elements`).
         sidesite: site index of the wrap's sidesite, -1 for none (only for "wrap").
     """
 
@@ -73,6 +81,15 @@ class StraightSegment(NamedTuple):
     site0: int
     site1: int
     pulley: int  # index into pulley_divisor of the branch, -1 for divisor 1
+
+
+class FixedElement(NamedTuple):
+    """One "joint" element of a fixed tendon (static plan; `Model.fixed_elements`, the order
+    of `Model.fixed_coef`)."""
+
+    tendon: int
+    joint: int
+    coef: int  # index into fixed_coef
 
 
 class WrapSegment(NamedTuple):
@@ -100,6 +117,7 @@ _LEAVES = (
     "wrap_quat",
     "wrap_radius",
     "pulley_divisor",
+    "fixed_coef",
 )
 _STATIC = (
     "body_parent",
@@ -185,10 +203,13 @@ class Model:
         wrap_pos, wrap_quat: (nsurf, 3), (nsurf, 4) wrap-surface frames in their bodies.
         wrap_radius: (nsurf,) radii.
         pulley_divisor: (npulley,) divisors (> 0).
+        fixed_coef: (nfixed,) coefficients of the fixed tendons' joint elements (finite), in
+            tendon then path order (`fixed_elements`); empty without fixed tendons.
         body_parent: parent of each body (-1 for the world).
         jnt_type, jnt_body, jnt_limited: per-joint type, body and whether limited.
         site_body, wrap_body, wrap_type: per-site body; per-surface body and type.
-        tendons: per tendon, its path as a tuple of `PathElement`.
+        tendons: per tendon, its path as a tuple of `PathElement` (spatial: sites, wraps,
+            pulleys; fixed: joints only).
         wrap_inside: per wrap segment (`wrap_segments` order), whether it is one of MuJoCo's
             inside wraps: its sidesite is on the surface's body and inside the surface, ``|s| <
             radius`` with ``s`` the sidesite in the surface frame (kernels/inside.py). Derived by
@@ -208,6 +229,7 @@ class Model:
     wrap_quat: jax.Array
     wrap_radius: jax.Array
     pulley_divisor: jax.Array
+    fixed_coef: jax.Array
     body_parent: tuple[int, ...]
     jnt_type: tuple[str, ...]
     jnt_body: tuple[int, ...]
@@ -246,6 +268,7 @@ class Model:
         wrap_radius=None,
         pulley_divisor=(),
         tendons=(),
+        fixed_coef=(),
         body_names=None,
         jnt_names=None,
         site_names=None,
@@ -377,6 +400,7 @@ class Model:
         for t, path in enumerate(paths):
             _check_path(self, t, path, nsite, nsurf, npul)
         s(self, "tendons", paths)
+        s(self, "fixed_coef", _fixed_coef(self, fixed_coef))
         s(self, "wrap_inside", _wrap_inside(self))
 
     # ----- sizes -----------------------------------------------------------------------
@@ -425,20 +449,91 @@ class Model:
     def wrap_segments(self) -> tuple[WrapSegment, ...]:
         return _plan(self)[1]
 
+    @property
+    def fixed_elements(self) -> tuple[FixedElement, ...]:
+        """The joint elements of the fixed tendons, tendon then path order (`fixed_coef`'s)."""
+        out = []
+        for t, path in enumerate(self.tendons):
+            for e in path:
+                if e.kind == "joint":
+                    out.append(FixedElement(t, int(e.index), len(out)))
+        return tuple(out)
+
+    @property
+    def tendon_type(self) -> tuple[str, ...]:
+        """Per tendon, "fixed" (a path of joints) or "spatial"."""
+        return tuple(
+            "fixed" if path and path[0].kind == "joint" else "spatial" for path in self.tendons
+        )
+
     def tendon_label(self, t: int) -> str:
         """User-facing name of tendon `t` (0-based in, 1-based out when unnamed)."""
         name = self.tendon_names[t]
         return f"tendon {t + 1}" + (f" ({name!r})" if name and name != f"tendon {t + 1}" else "")
 
 
+def _check_fixed_path(model: Model, t: int, path) -> None:
+    label = model.tendon_label(t)
+    if not path:
+        raise ValueError(f"{label}: a fixed tendon needs at least one joint")
+    for k, e in enumerate(path):
+        where = f"{label}, element {k + 1}"
+        if e.kind != "joint":
+            raise ValueError(
+                f"{where}: kind {e.kind!r} in a fixed tendon (a tendon whose path starts with a "
+                "joint): every element of a fixed tendon must be a joint"
+            )
+        j = int(e.index)
+        if not 0 <= j < model.njnt:
+            raise ValueError(f"{where}: joint index {j} outside [0, {model.njnt})")
+        if model.jnt_type[j] not in ("hinge", "slide"):
+            raise ValueError(
+                f"{where}: joint {model.jnt_names[j]!r} is a {model.jnt_type[j]} joint; a fixed "
+                "tendon's joints must be hinge or slide joints"
+            )
+        if int(e.sidesite) != -1:
+            raise ValueError(f"{where}: a joint element has no sidesite, got {e.sidesite}")
+
+
+def _fixed_coef(model: Model, coef) -> jax.Array:
+    """The validated (nfixed,) coefficients of the fixed tendons' joint elements."""
+    fe = model.fixed_elements
+    try:
+        a = np.asarray(coef, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"fixed_coef: expected {len(fe)} floats, got {coef!r}") from e
+    if a.size != len(fe):
+        raise ValueError(
+            f"fixed_coef: expected {len(fe)} coefficients (one per joint element of the fixed "
+            f"tendons), got {a.size}"
+        )
+    k_in: dict[int, int] = {}
+    for f in fe:
+        k_in[f.tendon] = k_in.get(f.tendon, 0) + 1
+        if not np.isfinite(a[f.coef]):
+            raise ValueError(
+                f"{model.tendon_label(f.tendon)}, element {k_in[f.tendon]} (joint "
+                f"{model.jnt_names[f.joint]!r}): non-finite coefficient {float(a[f.coef])}"
+            )
+    return jnp.asarray(a)
+
+
 def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -> None:
+    if path and path[0].kind == "joint":
+        _check_fixed_path(model, t, path)
+        return
     label = model.tendon_label(t)
     if len(path) < 2:
         raise ValueError(f"{label}: a spatial tendon needs at least two path elements")
     for k, e in enumerate(path):
         where = f"{label}, element {k + 1}"
         if e.kind not in ("site", "wrap", "pulley"):
-            raise ValueError(f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'pulley')")
+            hint = (
+                " (a joint belongs to a fixed tendon, whose elements are all joints)"
+                if e.kind == "joint"
+                else ""
+            )
+            raise ValueError(f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'pulley'){hint}")
         hi = {"site": nsite, "wrap": nsurf, "pulley": npul}[e.kind]
         if not 0 <= int(e.index) < hi:
             raise ValueError(f"{where}: {e.kind} index {e.index} outside [0, {hi})")
@@ -463,6 +558,8 @@ def _plan(model: Model):
     straight: list[StraightSegment] = []
     wraps: list[WrapSegment] = []
     for t, path in enumerate(model.tendons):
+        if path and path[0].kind == "joint":  # a fixed tendon: no segments
+            continue
         pulley = -1
         j = 0
         while j < len(path) - 1:

@@ -5,10 +5,12 @@ or a whole file trajectory) and returns the figure; `write_tendon_plots` writes 
 piece (the `wrapjax tendons` command) and closes its figures. In each figure:
 the upper axes the tendon lengths, the lower axes the moment arms (-dL/dq, the biomechanical
 convention, minus MuJoCo's ten_J) about the swept joint (a file trajectory: about the hinge /
-slide joint whose qpos varies most). Carried paths are solid (invalid samples left out); each
-carried state change is one vertical tick on the tendon's curve (matplotlib gid
-"state_change"); MuJoCo's memoryless path is drawn dashed where it differs from the carried
-one (gid "mujoco_memoryless"). Hinges are plotted in degrees. matplotlib is imported lazily.
+slide joint whose qpos varies most). A fixed tendon (length = sum of coef * qpos over its
+joints, no wraps) is one more curve, "(fixed)" in the legend. Carried paths are solid (invalid
+samples left out); each carried state change is one vertical tick on the tendon's curve
+(matplotlib gid "state_change"); MuJoCo's memoryless path is drawn dashed where it differs from
+the carried one (gid "mujoco_memoryless"). Hinges are plotted in degrees. matplotlib is
+imported lazily.
 """
 
 from __future__ import annotations
@@ -113,6 +115,8 @@ def plot_tendons(
             Lm = np.asarray(res.mujoco_length[b, :, t], np.float64)
             Mm = np.asarray(res.mujoco_moment_arm[b, :, t, d], np.float64) if d >= 0 else Lm * 0
             name = model.tendon_names[t] or f"tendon {t + 1}"
+            if model.tendon_type[t] == "fixed":  # length = sum coef * qpos: not in `unit`
+                name += " (fixed)"
             k = wraps_of[t]
             idx = (
                 _change_samples(np.asarray(res.side[b][:, k]), np.asarray(res.turns[b][:, k]))

@@ -60,7 +60,7 @@ MIXED_XML = """
 <mujoco model="mixed">
   <compiler angle="radian"/>
   <worldbody>
-    <site name="s0" pos="0.02 0 0.3"/>
+    <site name="s0" pos="0 0.01 0.3"/>
     <site name="w1" pos="1.5 0.3 0.4"/>
     <site name="w2" pos="0.6 0.5 -0.3"/>
     <site name="w3" pos="1.2 -0.6 0.2"/>
@@ -78,7 +78,7 @@ MIXED_XML = """
     </body>
     <body name="b1">
       <joint name="j1" type="hinge" axis="0 1 0" ref="0.2"/>
-      <geom name="cyl" type="cylinder" size="0.05 0.1" euler="1.5707963267948966 0 0"/>
+      <geom name="cyl" type="cylinder" size="0.15 0.1" euler="1.5707963267948966 0 0"/>
       <body name="b2" pos="0 0 -0.3">
         <joint name="j2" type="slide" axis="0 0 1" ref="0.05" range="-0.1 0.1"/>
         <geom size="0.05"/>
@@ -198,6 +198,7 @@ def test_mixed_lengths_and_jacobian_equal_mujoco_on_every_path(mixed):
         )
     finally:
         mp.undo()
+    assert np.any(results["unrolled"].state.side != 0)  # some poses wrap the cylinder
     for name, k in results.items():
         J = E.dense(k.jacobian) if "sparse" in name else k.jacobian
         np.testing.assert_allclose(k.lengths.length, L_mj, rtol=0, atol=1e-12, err_msg=name)
@@ -228,7 +229,7 @@ def test_jacobian_matches_finite_differences_and_coefficients_are_differentiable
 def test_rollout_and_pose_from_lengths_on_the_mixed_model(mixed):
     m, model = mixed
     T = 5
-    rng = np.random.default_rng(8)  # cond(ten_J) < 30 along Q, f1 < 0
+    rng = np.random.default_rng(8)  # cond(ten_J) < 30 along Q; sp1 starts to wrap
     q0 = random_qpos(m, 1, rng)[0]
     q0[_qadr(m, "j2")] = 0.0
     s = np.linspace(0.0, 1.0, T)[:, None]
@@ -241,6 +242,7 @@ def test_rollout_and_pose_from_lengths_on_the_mixed_model(mixed):
     np.testing.assert_allclose(out.length, L_mj, atol=1e-12)
     np.testing.assert_allclose(out.jacobian, J_mj, atol=1e-12)
     assert np.all(out.valid) and out.side.shape == (T, 1)
+    assert out.side[0, 0] == 0 and out.side[-1, 0] != 0  # sp1 starts to wrap on the way
 
     # Pose from lengths: a guess away from the truth, the lengths of the truth.
     q_true = Q[-1]
@@ -248,8 +250,11 @@ def test_rollout_and_pose_from_lengths_on_the_mixed_model(mixed):
     guess = q_true.copy()
     for n in ("j1", "j2", "j3", "j4"):
         guess[_qadr(m, n)] += 0.03
-    st = wj.tendon_state(model, jnp.asarray(guess))
-    est = wj.tendon_pose_from_lengths(model, jnp.asarray(L_mj[-1]), st, jnp.asarray(guess))
+    # The state held (transitions=False: one compile less; `tendon_track` below carries it).
+    st = wj.tendon_state(model, jnp.asarray(q_true))
+    est = wj.tendon_pose_from_lengths(
+        model, jnp.asarray(L_mj[-1]), st, jnp.asarray(guess), transitions=False
+    )
     assert bool(est.converged) and np.all(est.observable)
     qa = np.asarray(est.q)
     for n in ("j1", "j2", "j3", "j4"):
@@ -260,8 +265,7 @@ def test_rollout_and_pose_from_lengths_on_the_mixed_model(mixed):
     # Tracking along the rollout's lengths from its first pose.
     _, tr = wj.tendon_track(model, jnp.asarray(L_mj[1:]), wj.tendon_state(model, Q[0]), Q[0])
     assert np.all(tr.converged) and np.all(tr.valid)
-    np.testing.assert_allclose(np.asarray(tr.q)[:, _qadr(m, "j1")], Q[1:, _qadr(m, "j1")],
-                               atol=1e-8)  # fmt: skip
+    np.testing.assert_allclose(np.asarray(tr.q), Q[1:], rtol=0, atol=1e-8)
 
 
 def test_negative_fixed_lengths_are_accepted_and_spatial_ones_refused(mixed):

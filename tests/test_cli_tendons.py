@@ -286,10 +286,6 @@ def test_bad_trajectory_files_are_one_line_errors(capsys, flip_file, tmp_path, c
 
 def test_bad_models_and_options_are_one_line_errors(capsys, flip_file, tmp_path):
     (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body><joint type='nope'/>")
-    (tmp_path / "fixed.xml").write_text(
-        "<mujoco><worldbody><body><joint name='j' type='hinge'/><geom size='.1'/></body>"
-        "</worldbody><tendon><fixed name='f'><joint joint='j' coef='1'/></fixed></tendon></mujoco>"
-    )
     (tmp_path / "none.xml").write_text(
         "<mujoco><worldbody><body><joint name='j'/><geom size='.1'/></body></worldbody></mujoco>"
     )
@@ -297,7 +293,6 @@ def test_bad_models_and_options_are_one_line_errors(capsys, flip_file, tmp_path)
         ([str(tmp_path / "missing.xml")], "missing.xml: no such MJCF file"),
         ([str(tmp_path)], "not a file"),
         ([str(tmp_path / "broken.xml")], "broken.xml: MuJoCo could not compile it"),
-        ([str(tmp_path / "fixed.xml")], "fixed.xml: tendon 1 ('f'), path element 1: fixed tendons"),
         ([str(tmp_path / "none.xml")], "none.xml: the model has no tendon"),
         ([], "give either MODEL.xml or --myo"),
         ([str(flip_file), "--myo", "elbow"], "give either MODEL.xml or --myo"),

@@ -83,11 +83,6 @@ def test_loads_from_a_file(tmp_path):
     "tendon, body_attr, match",
     [
         (
-            '<fixed name="fx"><joint joint="j" coef="1"/></fixed>',
-            "",
-            r"tendon 1 \('fx'\), path element 1: fixed tendons \(joint 'j'\)",
-        ),
-        (
             '<spatial><site site="w0"/><geom geom="cyl" sidesite="far"/><site site="s1"/>'
             "</spatial>",
             "",

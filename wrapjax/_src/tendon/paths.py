@@ -1147,7 +1147,7 @@ def _evaluate_gathered(
         parts_L.append(safe_norm_components(*d) / div)
         parts_t.append(np.asarray([s.tendon for s in ss], np.int64))
     if model.fixed_elements:
-        ft, fq, fd = _fixed_indices(model)
+        ft, fq, _ = _fixed_indices(model)
         parts_L.append(_col(model.fixed_coef, batch) * q[fq])
         parts_t.append(ft)
     valid = jnp.ones((nt, *batch), bool)

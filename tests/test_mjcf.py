@@ -79,22 +79,6 @@ def test_loads_from_a_file(tmp_path):
     assert wj.load_mjcf(str(p)).ntendon == 1
 
 
-@pytest.mark.parametrize(
-    "tendon, body_attr, match",
-    [
-        (
-            '<fixed name="fx"><joint joint="j" coef="1"/></fixed>',
-            "",
-            r"tendon 1 \('fx'\), path element 1: fixed tendons \(joint 'j'\)",
-        ),
-    ],
-)
-def test_refuses_unsupported_features_by_name(tendon, body_attr, match):
-    src = xml(tendon, body_attr)
-    with pytest.raises(ValueError, match=match):
-        wj.load_mjcf(src)
-
-
 def test_sidesites_on_other_bodies_and_mocap_bodies_load():
     """Once refused; now loaded (tests/test_loader_cases.py compares them with MuJoCo)."""
     src = xml('<spatial><site site="w0"/><geom geom="cyl" sidesite="far"/><site site="s1"/>'

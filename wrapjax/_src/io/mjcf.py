@@ -2,17 +2,18 @@
 
 MuJoCo's compiler does the parsing (defaults, includes, frames, angle units); the `Model` is read
 from the compiled mjModel's arrays. Supported: bodies (mocap bodies as fixed bodies at their
-default mocap pose, `Model.body_mocap`), hinge/slide/ball/free joints, sites, and spatial
-tendons whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite; on the
-geom's own body and inside the surface it selects MuJoCo's inside wrapping, `Model.wrap_inside`,
+default mocap pose, `Model.body_mocap`), hinge/slide/ball/free joints, sites, spatial tendons
+whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite; on the geom's own
+body and inside the surface it selects MuJoCo's inside wrapping, `Model.wrap_inside`,
 kernels/inside.py; on another body it is read at each pose in the geom frame, as MuJoCo does,
-and must be outside the surface at qpos0) and pulleys (a path may start with one). MuJoCo's
-capstan friction coefficients (``wrap_capstan``) are kept as data (`Model.path_capstan`).
-Anything else that changes tendon kinematics (fixed tendons, spool wraps, wrapping chains,
-other wrap geoms, a sidesite on another body inside the surface at qpos0) is refused with a
-ValueError naming the file, the tendon (1-based, and its name), the path element (1-based),
-its kind and geom / site / joint, the reason and what to do instead; the message counts the
-model's other refused path elements by kind and names their tendons.
+and must be outside the surface at qpos0) and pulleys (a path may start with one), and fixed
+tendons (joint elements with their coefficients, `Model.fixed_coef`). MuJoCo's capstan
+friction coefficients (``wrap_capstan``) are kept as data (`Model.path_capstan`). Anything else
+that changes tendon kinematics (spool wraps, wrapping chains, other wrap geoms, a sidesite on
+another body inside the surface at qpos0) is refused with a ValueError naming the file, the
+tendon (1-based, and its name), the path element (1-based), its kind and geom / site / joint,
+the reason and what to do instead; the message counts the model's other refused path elements
+by kind and names their tendons.
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def load_mjcf(source: Any) -> Model:
 
     Returns:
         The `Model`: all bodies, joints and sites; the sphere/cylinder geoms used by tendons as
-        wrap surfaces (in order of first use); every tendon (all must be spatial).
+        wrap surfaces (in order of first use); every tendon, spatial and fixed, in MuJoCo's
+        order.
 
     Mocap bodies: a mocap body's pose is model data in MuJoCo (``mocap_pos`` / ``mocap_quat``),
     not a function of q; it is loaded as a fixed body at its default mocap pose (the compiled
@@ -86,9 +88,9 @@ def load_mjcf(source: Any) -> Model:
 
     Raises:
         ValueError: naming the file and the tendon (name or 1-based index), the path element
-            (1-based), its kind and what to do instead, for what is not supported (fixed
-            tendons, spool wraps, wrapping chains, other wrap geoms, a sidesite on another
-            body inside its surface at qpos0), or the joint of an unknown joint type.
+            (1-based), its kind and what to do instead, for what is not supported (spool wraps,
+            wrapping chains, other wrap geoms, a sidesite on another body inside its surface at
+            qpos0), or the joint of an unknown joint type.
     """
     import mujoco
 
@@ -124,6 +126,7 @@ def load_mjcf(source: Any) -> Model:
     wrap_capstan = getattr(m, "wrap_capstan", np.zeros(m.nwrap))
     surf_of: dict[int, int] = {}
     pulleys: list[float] = []
+    coefs: list[float] = []  # the fixed tendons' joint coefficients (wrap_prm), path order
     tendons = []
     capstan: list[float] = []
     cross: list[tuple[int, int, int, str]] = []  # (sidesite, geom, tendon, element label)
@@ -138,13 +141,9 @@ def load_mjcf(source: Any) -> Model:
             wt, obj, prm = int(m.wrap_type[k]), int(m.wrap_objid[k]), float(m.wrap_prm[k])
             prev_geom = k > adr and int(m.wrap_type[k - 1]) in geomlike
             next_geom = k + 1 < adr + num and int(m.wrap_type[k + 1]) in geomlike
-            if wt == W.mjWRAP_JOINT:
-                msg = (
-                    f"fixed tendons (joint {jnt_names[obj]!r}) are not supported, only spatial: "
-                    "load a model without its fixed tendons"
-                )
-                refused.append((t, "fixed tendon", f"{el}: {msg}"))
-                break  # a fixed tendon's elements are all joints: one refusal per tendon
+            if wt == W.mjWRAP_JOINT:  # a fixed tendon (MuJoCo: hinge / slide joints only)
+                path.append(PathElement("joint", obj))
+                coefs.append(prm)
             elif wt == W.mjWRAP_SITE:
                 path.append(PathElement("site", obj))
             elif wt == W.mjWRAP_PULLEY:
@@ -235,6 +234,7 @@ def load_mjcf(source: Any) -> Model:
             pulley_divisor=pulleys,
             tendons=tendons,
             path_capstan=capstan,
+            fixed_coef=coefs,
             body_names=body_names,
             jnt_names=jnt_names,
             site_names=site_names,

@@ -3,13 +3,13 @@
 The file holds what the `Model` holds: the body tree (``pos``, ``quat``), the joints (type,
 anchor ``pos``, ``axis``, ``ref`` = qpos0 of hinges and slides, ``range`` where limited), the
 sites (``pos``, ``quat``), the wrap surfaces as cylinder / sphere geoms (``size``, ``pos``,
-``quat``; no contacts) and the spatial tendons (sites, wrap geoms with their sidesites, pulleys
-with their divisors, nonzero `Model.path_capstan` as ``capstan``), in the model's order, with
-``<compiler angle="radian"/>``; mocap bodies (`Model.body_mocap`) with ``mocap="true"`` at their
-``pos`` / ``quat`` (MuJoCo's default mocap pose). MuJoCo compiles
-it to the same kinematics and the same ten_length / ten_J as the `Model` where MuJoCo's
-memoryless wrap is the carried one (tests/test_save_mjcf.py), so a wrapjax model can be
-simulated and viewed in MuJoCo.
+``quat``; no contacts) and the tendons (spatial: sites, wrap geoms with their sidesites, pulleys
+with their divisors, nonzero `Model.path_capstan` as ``capstan``; fixed: ``<fixed>`` with each
+joint's ``coef``), in the model's order, with ``<compiler angle="radian"/>``; mocap bodies
+(`Model.body_mocap`) with ``mocap="true"`` at their ``pos`` / ``quat`` (MuJoCo's default mocap
+pose). MuJoCo compiles it to the same kinematics and the same ten_length / ten_J as the `Model`
+where MuJoCo's memoryless wrap is the carried one (tests/test_save_mjcf.py), so a wrapjax model
+can be simulated and viewed in MuJoCo.
 
 What a `Model` does not hold is written as nominal values, documented here: every body other
 than the world gets an ``<inertial>`` of mass `NOMINAL_MASS` and diagonal inertia
@@ -87,7 +87,7 @@ def _concrete(model: Model) -> dict[str, np.ndarray]:
     arrays = {}
     for k in (
         "body_pos body_quat jnt_axis jnt_pos jnt_range qpos0 site_pos site_quat wrap_pos "
-        "wrap_quat wrap_radius pulley_divisor path_capstan"
+        "wrap_quat wrap_radius pulley_divisor path_capstan fixed_coef"
     ).split():
         v = getattr(model, k)
         if isinstance(v, jax.core.Tracer):
@@ -267,9 +267,17 @@ def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:
         out.append("  <tendon>")
         width = _num(0.003 * scale)
         adr = 0
+        fixed = iter(model.fixed_elements)  # the joint elements, in path order
         for t, path in enumerate(model.tendons):
             cap = arr["path_capstan"][adr : adr + len(path)]
             adr += len(path)
+            if model.tendon_type[t] == "fixed":
+                out.append(f"    <fixed name={quoteattr(ten_n[t])}>")
+                for e in path:
+                    c = _num(arr["fixed_coef"][next(fixed).coef])
+                    out.append(f'      <joint joint={quoteattr(jnt_n[e.index])} coef="{c}"/>')
+                out.append("    </fixed>")
+                continue
             stiff = f' stiffness="{_num(NOMINAL_STIFFNESS)}"' if np.any(cap) else ""
             out.append(f'    <spatial name={quoteattr(ten_n[t])} width="{width}"{stiff}>')
             for e, c in zip(path, cap, strict=True):

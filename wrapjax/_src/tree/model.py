@@ -18,9 +18,14 @@ The model follows MuJoCo's conventions (mjModel's fields of the same names):
 * tendons: each an ordered path of `PathElement`s, as MuJoCo's spatial tendons: sites, wrap
   surfaces between two sites (optionally with a sidesite, on any body), and pulleys that start a
   new branch whose lengths are divided by the pulley's divisor (`pulley_divisor`; a path may
-  start with a pulley: its first branch is divided by it, as MuJoCo's mj_tendon does);
-  `path_capstan` holds MuJoCo's capstan friction coefficient of each path element (data only:
-  friction does not change the kinematics);
+  start with a pulley: its first branch is divided by it, as MuJoCo's mj_tendon does); or, as
+  MuJoCo's fixed tendons, a path of "joint" elements only (hinge / slide joints), of length
+  ``sum_k fixed_coef[k] * qpos[jnt_qposadr[joint_k]]`` (raw qpos: MuJoCo does not subtract
+  qpos0) and constant ten_J, the coefficients at the joints' dofs. Spatial and fixed tendons
+  mix in one model, in MuJoCo's tendon order; `fixed_coef` holds one coefficient per "joint"
+  element, in tendon then path order (`Model.fixed_elements`). `path_capstan` holds MuJoCo's
+  capstan friction coefficient of each path element (data only: friction does not change the
+  kinematics);
 * mocap bodies (`body_mocap`): children of the world without joints whose pose is model data
   (MuJoCo's mocap_pos / mocap_quat), not a function of q: the `Model` holds them as fixed
   bodies at `body_pos` / `body_quat` (MuJoCo's default mocap pose, world frame). Whatever is
@@ -45,6 +50,7 @@ import numpy as np
 __all__ = [
     "JOINT_TYPES",
     "WRAP_TYPES",
+    "FixedElement",
     "Model",
     "PathElement",
     "StraightSegment",
@@ -60,12 +66,14 @@ _UNIT_TOL = 1e-9
 
 
 class PathElement(NamedTuple):
-    """One element of a spatial tendon's path.
+    """One element of a tendon's path.
 
     Attributes:
-        kind: "site", "wrap" or "pulley".
-        index: site index ("site"), wrap-surface index ("wrap") or pulley index into
-            `Model.pulley_divisor` ("pulley").
+        kind: "site", "wrap" or "pulley" (spatial tendons), or "joint" (fixed tendons: every
+            element of a fixed tendon is a joint).
+        index: site index ("site"), wrap-surface index ("wrap"), pulley index into
+            `Model.pulley_divisor` ("pulley") or joint index ("joint", a hinge or slide; its
+            coefficient is the element's entry of `Model.fixed_coef`, see `fixed_elements`).
         sidesite: site index of the wrap's sidesite, -1 for none (only for "wrap").
     """
 
@@ -81,6 +89,15 @@ class StraightSegment(NamedTuple):
     site0: int
     site1: int
     pulley: int  # index into pulley_divisor of the branch, -1 for divisor 1
+
+
+class FixedElement(NamedTuple):
+    """One "joint" element of a fixed tendon (static plan; `Model.fixed_elements`, the order
+    of `Model.fixed_coef`)."""
+
+    tendon: int
+    joint: int
+    coef: int  # index into fixed_coef
 
 
 class WrapSegment(NamedTuple):
@@ -109,6 +126,7 @@ _LEAVES = (
     "wrap_radius",
     "pulley_divisor",
     "path_capstan",
+    "fixed_coef",
 )
 _STATIC = (
     "body_parent",
@@ -200,12 +218,15 @@ class Model:
             length; MuJoCo's "wraps" are path elements). Data only, not used by the
             kinematics: 0 on pulleys, on a tendon's first and last element and in tendons
             with pulleys (MuJoCo's rules).
+        fixed_coef: (nfixed,) coefficients of the fixed tendons' joint elements (finite), in
+            tendon then path order (`fixed_elements`); empty without fixed tendons.
         body_parent: parent of each body (-1 for the world).
         body_mocap: per body, whether it is a mocap body (a child of the world without
             joints, fixed at its `body_pos` / `body_quat`; see the module doc).
         jnt_type, jnt_body, jnt_limited: per-joint type, body and whether limited.
         site_body, wrap_body, wrap_type: per-site body; per-surface body and type.
-        tendons: per tendon, its path as a tuple of `PathElement`.
+        tendons: per tendon, its path as a tuple of `PathElement` (spatial: sites, wraps,
+            pulleys; fixed: joints only).
         wrap_inside: per wrap segment (`wrap_segments` order), whether it is one of MuJoCo's
             inside wraps: its sidesite is on the surface's body and inside the surface, ``|s| <
             radius`` with ``s`` the sidesite in the surface frame (kernels/inside.py). Derived by
@@ -233,6 +254,7 @@ class Model:
     wrap_radius: jax.Array
     pulley_divisor: jax.Array
     path_capstan: jax.Array
+    fixed_coef: jax.Array
     body_parent: tuple[int, ...]
     body_mocap: tuple[bool, ...]
     jnt_type: tuple[str, ...]
@@ -274,6 +296,7 @@ class Model:
         pulley_divisor=(),
         tendons=(),
         path_capstan=None,
+        fixed_coef=(),
         body_names=None,
         jnt_names=None,
         site_names=None,
@@ -422,6 +445,7 @@ class Model:
             _check_path(self, t, path, nsite, nsurf, npul)
         s(self, "tendons", paths)
         s(self, "path_capstan", _capstan(self, path_capstan))
+        s(self, "fixed_coef", _fixed_coef(self, fixed_coef))
         s(self, "wrap_inside", _wrap_inside(self))
 
     # ----- sizes -----------------------------------------------------------------------
@@ -470,20 +494,91 @@ class Model:
     def wrap_segments(self) -> tuple[WrapSegment, ...]:
         return _plan(self)[1]
 
+    @property
+    def fixed_elements(self) -> tuple[FixedElement, ...]:
+        """The joint elements of the fixed tendons, tendon then path order (`fixed_coef`'s)."""
+        out = []
+        for t, path in enumerate(self.tendons):
+            for e in path:
+                if e.kind == "joint":
+                    out.append(FixedElement(t, int(e.index), len(out)))
+        return tuple(out)
+
+    @property
+    def tendon_type(self) -> tuple[str, ...]:
+        """Per tendon, "fixed" (a path of joints) or "spatial"."""
+        return tuple(
+            "fixed" if path and path[0].kind == "joint" else "spatial" for path in self.tendons
+        )
+
     def tendon_label(self, t: int) -> str:
         """User-facing name of tendon `t` (0-based in, 1-based out when unnamed)."""
         name = self.tendon_names[t]
         return f"tendon {t + 1}" + (f" ({name!r})" if name and name != f"tendon {t + 1}" else "")
 
 
+def _check_fixed_path(model: Model, t: int, path) -> None:
+    label = model.tendon_label(t)
+    if not path:
+        raise ValueError(f"{label}: a fixed tendon needs at least one joint")
+    for k, e in enumerate(path):
+        where = f"{label}, element {k + 1}"
+        if e.kind != "joint":
+            raise ValueError(
+                f"{where}: kind {e.kind!r} in a fixed tendon (a tendon whose path starts with a "
+                "joint): every element of a fixed tendon must be a joint"
+            )
+        j = int(e.index)
+        if not 0 <= j < model.njnt:
+            raise ValueError(f"{where}: joint index {j} outside [0, {model.njnt})")
+        if model.jnt_type[j] not in ("hinge", "slide"):
+            raise ValueError(
+                f"{where}: joint {model.jnt_names[j]!r} is a {model.jnt_type[j]} joint; a fixed "
+                "tendon's joints must be hinge or slide joints"
+            )
+        if int(e.sidesite) != -1:
+            raise ValueError(f"{where}: a joint element has no sidesite, got {e.sidesite}")
+
+
+def _fixed_coef(model: Model, coef) -> jax.Array:
+    """The validated (nfixed,) coefficients of the fixed tendons' joint elements."""
+    fe = model.fixed_elements
+    try:
+        a = np.asarray(coef, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"fixed_coef: expected {len(fe)} floats, got {coef!r}") from e
+    if a.size != len(fe):
+        raise ValueError(
+            f"fixed_coef: expected {len(fe)} coefficients (one per joint element of the fixed "
+            f"tendons), got {a.size}"
+        )
+    k_in: dict[int, int] = {}
+    for f in fe:
+        k_in[f.tendon] = k_in.get(f.tendon, 0) + 1
+        if not np.isfinite(a[f.coef]):
+            raise ValueError(
+                f"{model.tendon_label(f.tendon)}, element {k_in[f.tendon]} (joint "
+                f"{model.jnt_names[f.joint]!r}): non-finite coefficient {float(a[f.coef])}"
+            )
+    return jnp.asarray(a)
+
+
 def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -> None:
+    if path and path[0].kind == "joint":
+        _check_fixed_path(model, t, path)
+        return
     label = model.tendon_label(t)
     if len(path) < 2:
         raise ValueError(f"{label}: a spatial tendon needs at least two path elements")
     for k, e in enumerate(path):
         where = f"{label}, element {k + 1}"
         if e.kind not in ("site", "wrap", "pulley"):
-            raise ValueError(f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'pulley')")
+            hint = (
+                " (a joint belongs to a fixed tendon, whose elements are all joints)"
+                if e.kind == "joint"
+                else ""
+            )
+            raise ValueError(f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'pulley'){hint}")
         hi = {"site": nsite, "wrap": nsurf, "pulley": npul}[e.kind]
         if not 0 <= int(e.index) < hi:
             raise ValueError(f"{where}: {e.kind} index {e.index} outside [0, {hi})")
@@ -512,6 +607,8 @@ def _plan(model: Model):
     straight: list[StraightSegment] = []
     wraps: list[WrapSegment] = []
     for t, path in enumerate(model.tendons):
+        if path and path[0].kind == "joint":  # a fixed tendon: no segments
+            continue
         pulley = -1
         j = 0
         while j < len(path) - 1:
@@ -534,7 +631,7 @@ def _plan(model: Model):
 
 def _capstan(model: Model, x) -> jax.Array:
     """Validated `path_capstan` (zeros when None): finite, >= 0, and 0 where MuJoCo allows no
-    capstan friction (pulleys, a tendon's end elements, tendons with pulleys)."""
+    capstan friction (pulleys, a tendon's end elements, tendons with pulleys, fixed tendons)."""
     n = sum(len(p) for p in model.tendons)
     c = _arr(np.zeros(n) if x is None else np.asarray(x, dtype=float).reshape(-1), (n,),
              "path_capstan")  # fmt: skip
@@ -547,10 +644,10 @@ def _capstan(model: Model, x) -> jax.Array:
             where = f"path_capstan[{k + j}] ({model.tendon_label(t)}, element {j + 1})"
             if v < 0:
                 raise ValueError(f"{where} = {v}: expected >= 0")
-            if v and (e.kind == "pulley" or j in (0, len(path) - 1) or has_pulley):
+            if v and (e.kind in ("pulley", "joint") or j in (0, len(path) - 1) or has_pulley):
                 raise ValueError(
                     f"{where} = {v}: MuJoCo allows capstan friction only on the interior sites "
-                    "and wrap surfaces of a tendon without pulleys"
+                    "and wrap surfaces of a spatial tendon without pulleys"
                 )
         k += len(path)
     return c

@@ -175,17 +175,20 @@ def sphere_transition_reference(
     The side is kept relative to p0 x p1, or (previous points given) chosen so that N is nearest
     the previous N; a shorter-way wrap is released when its arc is negative, a longer-way wrap
     slips to the shortest path when its arc exceeds pi; a straight segment wraps the shorter way
-    where its arc is positive (it cuts the sphere). Not for points collinear with the centre.
+    where its arc is positive (it cuts the sphere). A point inside the sphere makes the segment
+    straight (MuJoCo's no-wrap), not ambiguous; a wrap entered just after a previous point
+    inside is not flagged for its entry angle. Not for points collinear with the centre.
 
     Returns:
         (side, angle, ambiguous, reasons): reasons is a set of strings among "jump", "entry",
-        "slip", "plane", "inside".
+        "slip", "plane" (each makes the step ambiguous) and "inside" (which does not).
     """
     p0 = np.asarray(p0, float)
     p1 = np.asarray(p1, float)
     rho0, rho1 = np.linalg.norm(p0), np.linalg.norm(p1)
     if rho0 < r or rho1 < r:
-        return prev_side, prev_angle, True, {"inside"}
+        return 0, 0.0, False, {"inside"}
+    prev_inside = prev_p0 is not None and min(np.linalg.norm(prev_p0), np.linalg.norm(prev_p1)) < r
     delta = np.arccos(np.clip(p0 @ p1 / (rho0 * rho1), -1.0, 1.0))
     big_g = np.arccos(r / rho0) + np.arccos(r / rho1)
     arc = {1: delta - big_g, -1: 2.0 * np.pi - delta - big_g}
@@ -219,7 +222,7 @@ def sphere_transition_reference(
         if prev_side != 0 and abs(arc[side_c] - prev_angle) > max_step:
             reasons.add("jump")
         side, angle = (1, arc[1]) if arc[1] > 0 else (0, 0.0)
-        if prev_side == 0 and side == 1 and angle > max_step:
+        if prev_side == 0 and side == 1 and angle > max_step and not prev_inside:
             reasons.add("entry")
     if "plane" in reasons and prev_side == 0 and side == 0:
         reasons.discard("plane")

@@ -184,11 +184,26 @@ def test_coarse_step_is_ambiguous():
     c = np.array([1.6 * np.cos(2.5), 1.6 * np.sin(2.5), 0.0])  # alpha = 0.17
     tr = cyl.transition(st, p0, c, R, 0.05)
     assert bool(tr.ambiguous) and not bool(tr.state.ok) and int(tr.state.side) == 1
-    # a point inside keeps the previous state and is flagged
-    tr = cyl.transition(st, p0, np.array([0.1, 0.0, 0.0]), R, 0.05)
-    assert bool(tr.ambiguous) and int(tr.state.side) == int(st.side)
-    assert float(tr.state.angle) == float(st.angle)
-    assert not bool(cyl.path(p0, np.array([0.1, 0.0, 0.0]), R, st).valid)
+    # a point inside the cross-section: MuJoCo's no-wrap, so the state becomes straight
+    # whatever the history, and that is not ambiguous (it used to keep the previous state and
+    # flag the step, although MuJoCo's path there is the straight one); the wrapped state is
+    # not the model's path there, the straight one is (`degenerate` marks the geometry)
+    inner = np.array([0.1, 0.0, 0.0])
+    tr = cyl.transition(st, p0, inner, R, 0.05)
+    assert not bool(tr.ambiguous) and bool(tr.state.ok) and int(tr.state.side) == 0
+    assert float(tr.state.angle) == 0.0 and int(tr.state.turns) == 0
+    pw, ps = cyl.path(p0, inner, R, st), cyl.path(p0, inner, R, tr.state)
+    assert not bool(pw.valid) and bool(pw.degenerate)
+    assert bool(ps.valid) and bool(ps.degenerate)
+    assert float(ps.length) == pytest.approx(np.linalg.norm(inner - p0), abs=1e-15)
+    # leaving the cross-section into a cut: the wrap is entered at its (finite) angle without
+    # the entry flag (the convention's own jump); from outside the same entry is flagged
+    tr = cyl.transition(tr.state, p0, a, R, 0.05, prev_p0=p0, prev_p1=inner)
+    assert not bool(tr.ambiguous) and int(tr.state.side) == 1
+    assert float(tr.state.angle) == pytest.approx(float(st.angle), abs=1e-12)
+    b_out = np.array([1.6 * np.cos(2.0), 1.6 * np.sin(2.0), 0.0])  # straight, outside
+    tr = cyl.transition(initial_state(), p0, a, R, 0.05, prev_p0=p0, prev_p1=b_out)
+    assert bool(tr.ambiguous)
 
 
 def test_invariance_rotation_about_axis_and_translation_along_it():
@@ -271,11 +286,14 @@ def test_limits_no_nan():
     val, _ = _finite_everything(p0, p1, st)
     assert abs(float(val.angle)) < 1e-12
     assert abs(float(val.length) - np.linalg.norm(p1 - p0)) < 1e-12
-    # a point on the axis (inside): flagged invalid, still finite
+    # a point on the axis (inside): a wrapped state is invalid there, still finite; MuJoCo's
+    # memoryless state is straight and trustworthy (its path is the straight one), degenerate
     val, _ = _finite_everything(np.array([0.0, 0.0, 0.0]), p1, _state(1, 1.0))
-    assert not bool(val.valid)
+    assert not bool(val.valid) and bool(val.degenerate)
     st = cyl.memoryless_state(np.zeros(3), p1, R)
-    assert not bool(st.ok) and int(st.side) == 0
+    assert bool(st.ok) and int(st.side) == 0
+    pa = cyl.path(np.zeros(3), p1, R, st)
+    assert bool(pa.valid) and bool(pa.degenerate)
 
 
 def test_float32():

@@ -436,6 +436,29 @@ def test_transition_matches_numpy_reference():
     assert seen == {"jump", "entry", "slip", "plane", "inside"}
 
 
+def test_point_inside_is_straight_and_not_ambiguous():
+    """A point inside the sphere: MuJoCo's no-wrap, so the state becomes straight whatever the
+    history, trustworthy (the path's `degenerate` marks it; before, the previous state was kept
+    and the step flagged although MuJoCo's path there is the straight one). Leaving the sphere
+    into a cut enters the wrap at its finite angle without the entry flag."""
+    p0 = np.array([2.0, 0.0, 0.0])
+    a = np.array([1.6 * np.cos(3.0), 1.6 * np.sin(3.0), 0.0])  # the segment cuts the sphere
+    st = sph.memoryless_state(p0, a, R)
+    assert int(st.side) == 1 and float(st.angle) > 0.5
+    inner = np.array([0.1, 0.2, 0.0])
+    tr = sph.transition(st, p0, inner, R, 0.05, prev_p0=p0, prev_p1=a)
+    assert not bool(tr.ambiguous) and bool(tr.state.ok) and int(tr.state.side) == 0
+    pw, ps = sph.path(p0, inner, R, st), sph.path(p0, inner, R, tr.state)
+    assert not bool(pw.valid) and bool(pw.degenerate) and bool(ps.valid) and bool(ps.degenerate)
+    assert float(ps.length) == pytest.approx(np.linalg.norm(inner - p0), abs=1e-15)
+    m = sph.memoryless_state(p0, inner, R)
+    assert bool(m.ok) and int(m.side) == 0
+    tr = sph.transition(tr.state, p0, a, R, 0.05, prev_p0=p0, prev_p1=inner)
+    assert not bool(tr.ambiguous) and int(tr.state.side) == 1
+    assert float(tr.state.angle) == pytest.approx(float(st.angle), abs=1e-12)
+    assert not bool(sph.path(p0, a, R, tr.state).degenerate)
+
+
 def test_invariance_under_rotation():
     rng = np.random.default_rng(6)
     p0 = _points(rng, 100, 1.01 * R, 3.0)
@@ -541,10 +564,12 @@ def test_limits_no_nan():
     val = _finite_everything(p0, p1, _state(1, 0.0))
     assert abs(float(val.angle)) < 1e-12
     assert abs(float(val.length) - 3.0) < 1e-12
-    # a point at the centre: invalid, finite
+    # a point at the centre: a wrapped state is invalid there, finite; MuJoCo's memoryless
+    # state is straight (its path), trustworthy, and the geometry degenerate
     val = _finite_everything(np.zeros(3), p1, _state(1, 1.0))
-    assert not bool(val.valid)
-    assert not bool(sph.memoryless_state(np.zeros(3), p1, R).ok)
+    assert not bool(val.valid) and bool(val.degenerate)
+    st0 = sph.memoryless_state(np.zeros(3), p1, R)
+    assert bool(st0.ok) and int(st0.side) == 0
 
 
 def test_transition_limits_no_nan():
@@ -566,7 +591,8 @@ def test_transition_limits_no_nan():
         (_state(1, 1.0), p0, p1b, p0, -2.0 * p0, True),
         (_state(1, 1.0), p0, -2.0 * p0, p0, -2.0 * p0, False),  # collinear, zero step
         (_state(0, 0.0), p0, 3.0 * p0, p0, 2.0 * p0, False),  # collinear, same side: straight
-        (wrapped, np.zeros(3), p1, p0, p1, True),  # at the centre
+        # at the centre (inside): straight by MuJoCo's convention, nothing ambiguous
+        (wrapped, np.zeros(3), p1, p0, p1, False),
         (wrapped, p0, p1, np.zeros(3), np.zeros(3), True),  # previous plane undefined
     ]
     for prev, a, b, qa, qb, expect in cases:

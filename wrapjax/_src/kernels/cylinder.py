@@ -333,7 +333,8 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
 
     Returns:
         `WrapSegmentState`: side by `circle_choice`, ``turns = 0``, ``angle`` in [0, 2 pi),
-        ``ok`` False where a point is inside the cylinder or the sidesite is.
+        ``ok`` False where the sidesite is inside (traced input). An end point inside the
+        cylinder gives MuJoCo's straight segment (``mju_wrap`` returns -1), ``ok`` True.
     """
     check_sidesite(sidesite, radius)
     p0 = jax.lax.stop_gradient(jnp.asarray(p0))
@@ -342,7 +343,7 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     x1, y1, _ = _split(p1)
     r = jax.lax.stop_gradient(jnp.asarray(radius, x0.dtype))
     k = _circle(x0, y0, x1, y1, r)
-    ok = k.outside
+    ok = jnp.ones(jnp.shape(k.outside), bool)
     if sidesite is None:
         side, wraps = _choice(x0, y0, x1, y1, r, k)
     else:
@@ -394,8 +395,12 @@ def transition(
 
     Returns:
         `SegmentTransition` ``(state, ambiguous)``: ambiguous where the wrap angle moved by more
-        than ``max_step_rad``, a wrap was entered at an angle above it, or a point is inside the
-        cylinder (then the previous state is kept); ``state.ok = prev.ok & ~ambiguous``.
+        than ``max_step_rad`` or a wrap was entered at an angle above it; ``state.ok = prev.ok &
+        ~ambiguous``. Where a point is inside the cylinder (or ``radius <= 0``) the state is
+        straight, MuJoCo's no-wrap whatever the history, and not ambiguous (a wrapped segment
+        whose site enters the cross-section jumps to the straight length, as MuJoCo's does);
+        a wrap entered in the step after such a sample (given ``prev_p0``, ``prev_p1``) is
+        not flagged for its entry angle (the length jumps there in MuJoCo's path too).
     """
     del sidesite
     p0 = jax.lax.stop_gradient(jnp.asarray(p0))
@@ -416,6 +421,7 @@ def transition(
     stays = wrapped_prev & (a_cont >= 0)
     jump_ambiguous = wrapped_prev & (jnp.abs(a_cont - angle_prev) > max_step_rad)
 
+    prev_inside = jnp.zeros(jnp.shape(g.delta), bool)
     if prev_p0 is None or prev_p1 is None:
         delta_free = g.delta
     else:
@@ -423,23 +429,28 @@ def transition(
         q1 = jax.lax.stop_gradient(jnp.asarray(prev_p1, dtype))
         qx0, qy0, _ = _split(q0)
         qx1, qy1, _ = _split(q1)
-        delta_prev = circle_geometry(qx0, qy0, qx1, qy1, r).delta
+        g_prev = circle_geometry(qx0, qy0, qx1, qy1, r)
+        delta_prev = g_prev.delta
         step = jnp.remainder(g.delta - delta_prev + np.pi, TWO_PI) - np.pi
         delta_free = delta_prev + step
+        prev_inside = ~g_prev.outside
     # A segment released in this step continues from its wrapped branch.
     delta_c = jnp.where(wrapped_prev, s_prev * (a_cont + big_g), delta_free)
     a_free = jnp.abs(delta_c) - big_g
     enters = a_free > 0
     s_free = jnp.where(enters, jnp.where(delta_c >= 0, 1, -1), 0)
-    entry_ambiguous = (~stays) & enters & (a_free > max_step_rad)
+    # A wrap entered as an end point leaves the cross-section starts at a finite angle (the
+    # convention's own jump, not a coarse step): not flagged.
+    entry_ambiguous = (~stays) & enters & (a_free > max_step_rad) & ~prev_inside
 
     side = jnp.where(stays, prev.side, s_free).astype(jnp.int32)
     angle = jnp.where(stays, a_cont, jnp.where(enters, a_free, 0.0))
-    invalid = ~g.outside
-    side = jnp.where(invalid, prev.side, side).astype(jnp.int32)
-    angle = jnp.where(invalid, angle_prev, angle)
+    # An end point inside the cross-section: MuJoCo's no-wrap, straight whatever the history.
+    inside = ~g.outside
+    side = jnp.where(inside, 0, side).astype(jnp.int32)
+    angle = jnp.where(inside, 0.0, angle)
     turns = jnp.floor(angle / TWO_PI).astype(jnp.int32)
-    ambiguous = jump_ambiguous | entry_ambiguous | invalid
+    ambiguous = (jump_ambiguous | entry_ambiguous) & ~inside
     return SegmentTransition(WrapSegmentState(side, turns, angle, prev.ok & ~ambiguous), ambiguous)
 
 
@@ -457,8 +468,9 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
         state: the `WrapSegmentState` (from `memoryless_state` or `transition`).
 
     Returns:
-        `WrapSegmentPath`; ``valid`` is False where a point is inside the cylinder or a wrapped
-        state has a negative angle on this geometry.
+        `WrapSegmentPath`; ``valid`` is False where a wrapped state has a point inside the
+        cylinder or a negative angle on this geometry; ``degenerate`` where a point is inside
+        the cylinder (a straight state there is MuJoCo's path: valid).
     """
     p0 = jnp.asarray(p0)
     p1 = jnp.asarray(p1, p0.dtype)
@@ -504,5 +516,5 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
         axis=-1,
     )
     tol = 64.0 * _eps(dtype)
-    valid = g.outside & (~wrapped | (alpha >= -tol))
-    return WrapSegmentPath(length, tangent0, tangent1, alpha, valid)
+    valid = ~wrapped | (g.outside & (alpha >= -tol))
+    return WrapSegmentPath(length, tangent0, tangent1, alpha, valid, ~g.outside)

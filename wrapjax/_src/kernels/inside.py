@@ -323,10 +323,18 @@ def _memoryless(solve, p0, p1, radius, sidesite):
     return st._replace(angle=st.angle.astype(p0.dtype))
 
 
-def _path(solve, p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
+def _path(solve, p0, p1, radius, state: WrapSegmentState, planar: bool) -> WrapSegmentPath:
     p0 = jnp.asarray(p0)
     p1 = jnp.asarray(p1, p0.dtype)
     c, q0, q1, P = solve(p0, p1, radius)
+    # An end point inside or on the circle (cylinder: in the cross-section; sphere: in 3D):
+    # MuJoCo's `wrap_inside` returns -1, the segment is straight by definition.
+    sg = jax.lax.stop_gradient
+    r = sg(jnp.asarray(radius, p0.dtype))
+    n = 2 if planar else 3
+    d0 = sum(sg(q0[i]) * sg(q0[i]) for i in range(n))
+    d1 = sum(sg(q1[i]) * sg(q1[i]) for i in range(n))
+    degenerate = (d0 <= r * r) | (d1 <= r * r) | (r < MJ_MINVAL)
     contact = c.contact & ~_too_close(q0, q1)
     wrapped = jnp.asarray(state.side) != 0
     l_w = safe_norm_components(*(q0[i] - P[i] for i in range(3))) + safe_norm_components(
@@ -337,7 +345,8 @@ def _path(solve, p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
     t0 = jnp.stack([jnp.where(wrapped, P[i], q1[i]) for i in range(3)], axis=-1)
     t1 = jnp.stack([jnp.where(wrapped, P[i], q0[i]) for i in range(3)], axis=-1)
     valid = (wrapped == contact) & (~wrapped | c.exact)
-    return WrapSegmentPath(length, t0, t1, jnp.zeros_like(length), valid)
+    degenerate = jnp.broadcast_to(degenerate, length.shape)
+    return WrapSegmentPath(length, t0, t1, jnp.zeros_like(length), valid, degenerate)
 
 
 def _transition(memoryless, prev, p0, p1, radius, max_step_rad, sidesite=None):
@@ -368,8 +377,9 @@ def cylinder_path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
     """Differentiable inside-wrap path of p0 -> cylinder -> p1 for the state (contact where
     ``state.side != 0``): ``tangent0 = tangent1 = P``, angle 0, ``length = |p0 - P| + |P -
     p1|``; straight: as the surface kernels. ``valid`` False where the state disagrees with
-    the geometry or MuJoCo's fallback point is used."""
-    return _path(_cylinder_solve, p0, p1, radius, state)
+    the geometry or MuJoCo's fallback point is used; ``degenerate`` where an end point is
+    inside or on the circle (MuJoCo's -1: straight by definition, valid)."""
+    return _path(_cylinder_solve, p0, p1, radius, state, True)
 
 
 def sphere_memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
@@ -384,7 +394,7 @@ def sphere_transition(prev, p0, p1, radius, max_step_rad, sidesite=None) -> Segm
 
 def sphere_path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
     """As `cylinder_path`, for the sphere (P in the plane through the centre, p0 and p1)."""
-    return _path(_sphere_solve, p0, p1, radius, state)
+    return _path(_sphere_solve, p0, p1, radius, state, False)
 
 
 INSIDE_KERNELS = {

@@ -47,8 +47,8 @@ The tendon rollout (`wrapjax/_src/tendon/rollout.py`) passes the previous sample
 its first sample the same points: a zero step, nothing turns).
 
 Flags (`transition`'s ``ambiguous``), all measured on the step itself: the wrap angle moved by
-more than ``max_step_rad`` (a coarse entry, release or jump), a slip beyond pi, a point inside
-the sphere (the previous state is kept), and, given the previous points, an ill-defined plane:
+more than ``max_step_rad`` (a coarse entry, release or jump), a slip beyond pi and, given the
+previous points, an ill-defined plane:
 the segment is wrapped (before or after) AND p0, the centre and p1 are nearly collinear at
 either end relative to the step, ``min(sin Delta_prev, sin Delta) <= k sigma`` (``k =
 numerics.SPHERE_PLANE_STEP_FACTOR``) with ``sin Delta = |p0 x p1| / (|p0| |p1|)`` and ``sigma =
@@ -57,7 +57,8 @@ step only there), AND the normal's change is not resolved: the angle between the
 normals ``n_prev``, ``n`` exceeds ``numerics.SPHERE_PLANE_TURN_MAX_RAD`` = pi / 4 (the plane
 turned towards pi / 2, where the nearest orientation is a coin toss, or beyond, where the
 oriented normal may have swung either way). A distant-point wrap with ``Delta`` near pi is not
-flagged for being near pi: only a step that can turn its plane is.
+flagged for being near pi: only a step that can turn its plane is. A point inside the sphere is
+not flagged: the segment is then straight (MuJoCo's no-wrap), whatever the history.
 """
 
 from __future__ import annotations
@@ -213,7 +214,8 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
 
     Returns:
         `WrapSegmentState` (``side`` about the plane normal ``p0 x p1``, ``turns = 0``,
-        ``angle`` in [0, 2 pi)), ``ok`` False where a point or the sidesite is inside.
+        ``angle`` in [0, 2 pi)), ``ok`` False where the sidesite is inside (traced input). An
+        end point inside the sphere gives MuJoCo's straight segment, ``ok`` True.
     """
     check_sidesite(sidesite, radius)
     p0 = jax.lax.stop_gradient(jnp.asarray(p0))
@@ -225,7 +227,7 @@ def memoryless_state(p0, p1, radius, sidesite=None) -> WrapSegmentState:
     # choice by the cylinder's sign tests (`cylinder._choice`: no atan2 for the turning
     # angles); the sphere also never wraps where a point is within MJ_MINVAL of the centre.
     k = _lean(p0, p1, r)
-    ok = k.outside
+    ok = jnp.ones(jnp.shape(k.outside), bool)
     side_xy = None
     if sidesite is not None:
         sidesite = jax.lax.stop_gradient(jnp.asarray(sidesite, dtype))
@@ -268,9 +270,11 @@ def transition(
         `SegmentTransition` ``(state, ambiguous)``: ``state.side`` about this sample's ``n``,
         ``turns = 0``, ``angle`` in [0, pi] for a carried wrap; ambiguous where the wrap angle
         moved by more than ``max_step_rad`` (a coarse entry or release included), the cable
-        slipped off an arc beyond pi, the plane of the path is ill-defined in the step (see the
-        module docstring), or a point is inside the sphere (then the previous state is kept);
-        ``state.ok = prev.ok & ~ambiguous``.
+        slipped off an arc beyond pi or the plane of the path is ill-defined in the step (see
+        the module docstring); ``state.ok = prev.ok & ~ambiguous``. Where a point is inside
+        the sphere the state is straight (MuJoCo's no-wrap, whatever the history), not
+        ambiguous; a wrap entered in the step after such a sample is not flagged for its
+        entry angle.
     """
     del sidesite
     p0 = jax.lax.stop_gradient(jnp.asarray(p0))
@@ -287,6 +291,7 @@ def transition(
     wrapped_prev = prev.side != 0
 
     plane_ambiguous = jnp.zeros(jnp.shape(delta), bool)
+    prev_inside = jnp.zeros(jnp.shape(delta), bool)
     side_c = prev.side
     if prev_p0 is not None and prev_p1 is not None:
         q0 = jax.lax.stop_gradient(jnp.asarray(prev_p0, dtype))
@@ -305,6 +310,7 @@ def transition(
         collinear = jnp.minimum(sin_new, sin_prev) <= SPHERE_PLANE_STEP_FACTOR * sigma
         unresolved = cos_turn < math.cos(SPHERE_PLANE_TURN_MAX_RAD)
         plane_ambiguous = collinear & unresolved
+        prev_inside = (m0 < r) | (m1 < r) | (r <= 0)
 
     # Wrapped: continue on the carried side (a_short released at 0; a_long slips beyond pi).
     a_cont = jnp.where(side_c > 0, a_short, a_long)
@@ -313,15 +319,18 @@ def transition(
     jump_ambiguous = wrapped_prev & ~slips & (jnp.abs(a_cont - angle_prev) > max_step_rad)
     # Straight, just released or slipped: the shortest path (wrapped where the segment cuts).
     enters = a_short > 0
-    entry_ambiguous = (~wrapped_prev) & enters & (a_short > max_step_rad)
+    # A wrap entered as an end point leaves the sphere starts at a finite angle (the
+    # convention's own jump, not a coarse step): not flagged.
+    entry_ambiguous = (~wrapped_prev) & enters & (a_short > max_step_rad) & ~prev_inside
     side = jnp.where(stays, side_c, jnp.where(enters, 1, 0)).astype(jnp.int32)
     angle = jnp.where(stays, a_cont, jnp.where(enters, a_short, 0.0))
     plane_ambiguous = plane_ambiguous & (wrapped_prev | (side != 0))
 
-    invalid = ~g.outside
-    side = jnp.where(invalid, prev.side, side).astype(jnp.int32)
-    angle = jnp.where(invalid, angle_prev, angle)
-    ambiguous = jump_ambiguous | entry_ambiguous | slips | plane_ambiguous | invalid
+    # An end point inside the sphere: MuJoCo's no-wrap, straight whatever the history.
+    inside = ~g.outside
+    side = jnp.where(inside, 0, side).astype(jnp.int32)
+    angle = jnp.where(inside, 0.0, angle)
+    ambiguous = (jump_ambiguous | entry_ambiguous | slips | plane_ambiguous) & ~inside
     shape = jnp.broadcast_shapes(side.shape, angle.shape, ambiguous.shape, jnp.shape(prev.ok))
     side = jnp.broadcast_to(side, shape)
     ambiguous = jnp.broadcast_to(ambiguous, shape)
@@ -343,10 +352,11 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
         state: the `WrapSegmentState` (``side`` about ``p0 x p1``).
 
     Returns:
-        `WrapSegmentPath`; ``valid`` is False where a point is inside the sphere or a wrapped
-        state has a negative angle on this geometry. Finite values and gradients everywhere;
-        where p0, p1 and the centre are collinear the plane (and so the tangent points) is
-        MuJoCo's fallback and the gradient is one of the one-sided ones.
+        `WrapSegmentPath`; ``valid`` is False where a wrapped state has a point inside the
+        sphere or a negative angle on this geometry; ``degenerate`` where a point is inside the
+        sphere (a straight state there is MuJoCo's path: valid). Finite values and gradients
+        everywhere; where p0, p1 and the centre are collinear the plane (and so the tangent
+        points) is MuJoCo's fallback and the gradient is one of the one-sided ones.
     """
     p0 = jnp.asarray(p0)
     p1 = jnp.asarray(p1, p0.dtype)
@@ -378,5 +388,5 @@ def path(p0, p1, radius, state: WrapSegmentState) -> WrapSegmentPath:
     tangent0 = jnp.stack([jnp.where(wrapped, t0[i], q) for i, q in enumerate((x1, y1, z1))], -1)
     tangent1 = jnp.stack([jnp.where(wrapped, t1[i], q) for i, q in enumerate((x0, y0, z0))], -1)
     tol = 64.0 * _eps(dtype)
-    valid = g.outside & (~wrapped | (alpha >= -tol))
-    return WrapSegmentPath(length, tangent0, tangent1, alpha, valid)
+    valid = ~wrapped | (g.outside & (alpha >= -tol))
+    return WrapSegmentPath(length, tangent0, tangent1, alpha, valid, ~g.outside)

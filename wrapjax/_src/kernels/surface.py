@@ -10,11 +10,15 @@ unit:
   (``mju_wrap``/``wrap_circle`` in engine_util_misc.c): wrap when the straight segment cuts the
   surface's circle, or when a sidesite is given and lies on the other side of the segment; the
   side from the sidesite when given, else the shorter way. A sidesite inside the surface (MuJoCo's
-  "inside wrapping") is refused: a ValueError for concrete inputs, ``ok = False`` under tracing
-  (no myo-sim 0.2.3 model that loads uses one).
+  "inside wrapping", kernels/inside.py) is refused: a ValueError for concrete inputs, ``ok =
+  False`` under tracing. An end point inside the surface is MuJoCo's "no wrap" (``mju_wrap``
+  returns -1): the segment is straight, a trustworthy state (``ok`` True; the path's
+  ``degenerate`` flag marks it).
 * ``transition(prev, p0, p1, radius, max_step_rad) -> SegmentTransition``: the continuity rule
   from the previous sample (free <-> wrapped both ways, turns counting on the cylinder, the
-  nearest branch), with ``ambiguous`` where the step is too coarse.
+  nearest branch), with ``ambiguous`` where the step is too coarse. Where an end point is inside
+  the surface the new state is straight (MuJoCo's convention; no history can change it), not
+  ambiguous.
 * ``path(p0, p1, radius, state) -> WrapSegmentPath``: the differentiable kinematics for the chosen
   discrete state.
 
@@ -71,9 +75,15 @@ class WrapSegmentPath(NamedTuple):
         tangent1: (..., 3) second tangent point (where the segment leaves towards p1); p0 when
             straight.
         angle: (...,) differentiable wrap angle, rad (0 when straight).
-        valid: (...,) bool, the geometry admits the path: both points outside the surface (a
-            point exactly on it is the limit case, valid), and the state is consistent with the
-            geometry.
+        valid: (...,) bool, the path is the model's: the state is consistent with the geometry
+            (a wrapped state needs both points outside the surface, a point exactly on it being
+            the limit case, and a non-negative angle). A straight state is always the model's
+            path, also where a point is inside the surface (`degenerate`).
+        degenerate: (...,) bool, an end point lies inside the surface (cylinder: its distance
+            from the axis is below the radius; sphere: its distance from the centre), or the
+            radius is not positive: MuJoCo's ``mju_wrap`` returns -1 there (no wrap) and the
+            segment is straight by definition (for an inside wrap, kernels/inside.py, an end
+            point inside or on the circle).
     """
 
     length: jax.Array
@@ -81,6 +91,7 @@ class WrapSegmentPath(NamedTuple):
     tangent1: jax.Array
     angle: jax.Array
     valid: jax.Array
+    degenerate: jax.Array
 
 
 class SegmentTransition(NamedTuple):

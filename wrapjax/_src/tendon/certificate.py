@@ -461,7 +461,9 @@ def _turn(a, b, lo, exists):
 
 
 def _cylinder_bounds(p0, p1, q0, q1, r, D0, D1):
-    """Bounds for cylinder wraps: (delta, wrap, exists); p at t, q at t - 1, (T, n, 3)."""
+    """Bounds for cylinder wraps: (delta, wrap, exists, straight_through); p at t, q at
+    t - 1, (T, n, 3). ``straight_through``: a straight segment's step is certified although
+    an end point may pass inside the cross-section (module docstring, "Inside")."""
     rho0, rho1 = _norm(p0[..., :2]), _norm(p1[..., :2])
     pr0, pr1 = _norm(q0[..., :2]), _norm(q1[..., :2])
     lo0 = jnp.minimum(0.5 * (rho0 + pr0 - D0), jnp.minimum(rho0, pr0))
@@ -470,8 +472,18 @@ def _cylinder_bounds(p0, p1, q0, q1, r, D0, D1):
     b = _turn(rho0, pr0, lo0, exists) + _turn(rho1, pr1, lo1, exists)
     dg = jnp.abs(_acos_ratio(r, rho0) - _acos_ratio(r, pr0))
     dg = dg + jnp.abs(_acos_ratio(r, rho1) - _acos_ratio(r, pr1))
+    # Off the axis (not necessarily outside): the azimuths' bound, and Delta at t - 1.
+    off = (lo0 > 0) & (lo1 > 0) & (r > 0)
+    b_off = _turn(rho0, pr0, lo0, off) + _turn(rho1, pr1, lo1, off)
+    d_prev = jnp.abs(
+        jnp.arctan2(
+            q0[..., 0] * q1[..., 1] - q0[..., 1] * q1[..., 0],
+            q0[..., 0] * q1[..., 0] + q0[..., 1] * q1[..., 1],
+        )
+    )
+    through = off & (d_prev + b_off < CYLINDER_LIMIT_RAD)
     inf = jnp.inf
-    return jnp.where(exists, b, inf), jnp.where(exists, b + dg, inf), exists
+    return jnp.where(exists, b, inf), jnp.where(exists, b + dg, inf), exists, through
 
 
 def _cross(a, b):
@@ -486,7 +498,8 @@ def _cross(a, b):
 
 
 def _sphere_bounds(p0, p1, q0, q1, r, D0, D1):
-    """Bounds for sphere wraps: (delta, wrap, normal, long_arc_max, exists)."""
+    """Bounds for sphere wraps: (delta, wrap, normal, long_arc_max, exists, straight_through)
+    (``straight_through`` as `_cylinder_bounds`': the plane normal stays defined)."""
     P0, P1, M0, M1 = _norm(p0), _norm(p1), _norm(q0), _norm(q1)
     lo0 = jnp.minimum(0.5 * (P0 + M0 - D0), jnp.minimum(P0, M0))
     lo1 = jnp.minimum(0.5 * (P1 + M1 - D1), jnp.minimum(P1, M1))
@@ -514,6 +527,7 @@ def _sphere_bounds(p0, p1, q0, q1, r, D0, D1):
         jnp.where(exists, normal, inf),
         jnp.where(exists, long_max, inf),
         exists,
+        (c_lo > 0) & (r > 0),
     )
 
 
@@ -541,13 +555,25 @@ def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
         `TendonStepBound` of (T, nwrap) arrays (row 0: the zero step at ``Q[0]``).
     """
     _check(model, Q)
+    return _bounds(model, Q)[0]
+
+
+class _Through(NamedTuple):
+    """What the certificate adds to the bounds for end points inside the surface, (T, nwrap)."""
+
+    degenerate: jax.Array  # sample t has an end point inside the surface (or radius <= 0)
+    straight: jax.Array  # a straight segment's step is certified, inside or not (module doc)
+
+
+def _bounds(model: Model, Q: jax.Array) -> tuple[TendonStepBound, _Through]:
     model = jax.lax.stop_gradient(model)
     Q = jax.lax.stop_gradient(jnp.asarray(Q, model.body_pos.dtype))
     T, nw = Q.shape[0], model.nwrap
     dt = Q.dtype
     if nw == 0:
         z = jnp.zeros((T, 0), dt)
-        return TendonStepBound(z, z, z, z, z, z, jnp.zeros((T, 0), bool))
+        zb = jnp.zeros((T, 0), bool)
+        return TendonStepBound(z, z, z, z, z, z, zb), _Through(zb, zb)
     plan = _plan(model)
     mov = _moving_ancestors(model)
     fr = _frames(model, mov)
@@ -564,6 +590,8 @@ def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
     zero = jnp.zeros((T, nw), dt)
     delta, wrap, normal, long_max = zero, zero, zero, zero
     exists = jnp.zeros((T, nw), bool)
+    through = jnp.zeros((T, nw), bool)
+    degenerate = jnp.zeros((T, nw), bool)
     kinds = [model.wrap_type[w.surface] for w in model.wrap_segments]
     for kind in ("cylinder", "sphere"):
         idx = np.asarray([k for k, t in enumerate(kinds) if t == kind], np.int64)
@@ -571,21 +599,29 @@ def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
             continue
         args = (p0[:, idx], p1[:, idx], q0[:, idx], q1[:, idx], r[:, idx], D0[:, idx], D1[:, idx])
         if kind == "cylinder":
-            d, wr, ex = _cylinder_bounds(*args)
+            d, wr, ex, th = _cylinder_bounds(*args)
+            a0, a1 = _norm(p0[:, idx, :2]), _norm(p1[:, idx, :2])
         else:
-            d, wr, nr, lm, ex = _sphere_bounds(*args)
+            d, wr, nr, lm, ex, th = _sphere_bounds(*args)
             normal = normal.at[:, idx].set(nr)
             long_max = long_max.at[:, idx].set(lm)
+            a0, a1 = _norm(p0[:, idx]), _norm(p1[:, idx])
+        ri = r[:, idx]
         delta = delta.at[:, idx].set(d)
         wrap = wrap.at[:, idx].set(wr)
         exists = exists.at[:, idx].set(ex)
-    return TendonStepBound(D0, D1, delta, wrap, normal, long_max, exists)
+        through = through.at[:, idx].set(th)
+        degenerate = degenerate.at[:, idx].set((a0 < ri) | (a1 < ri) | (ri <= 0))
+    bound = TendonStepBound(D0, D1, delta, wrap, normal, long_max, exists)
+    return bound, _Through(degenerate, through)
 
 
 def tendon_step_certificate(model: Model, Q: jax.Array) -> TendonStepCertificate:
     """Where each step's continuity choice is provably right (`TendonStepCertificate`, (T, nwrap)),
-    from `tendon_step_bound` and the kernels' aliasing limits (module docstring)."""
-    b = tendon_step_bound(model, Q)
+    from `tendon_step_bound` and the kernels' aliasing limits (module docstring), with the
+    steps that end points inside the surface make certain (module docstring, "Inside")."""
+    _check(model, Q)
+    b, th = _bounds(model, Q)
     sphere = jnp.asarray(
         np.asarray([model.wrap_type[w.surface] == "sphere" for w in model.wrap_segments], bool)
     ).reshape(-1)
@@ -593,12 +629,15 @@ def tendon_step_certificate(model: Model, Q: jax.Array) -> TendonStepCertificate
     cyl_wrapped = b.exists & (b.wrap_rad < CYLINDER_LIMIT_RAD)
     sph_pos = b.exists & (b.normal_rad < SPHERE_NORMAL_LIMIT_RAD)
     sph_neg = sph_pos & (b.long_arc_max_rad <= SPHERE_LONG_ARC_LIMIT_RAD)
-    # MuJoCo's inside wraps (kernels/inside.py) carry nothing: every step is right.
+    # MuJoCo's inside wraps (kernels/inside.py) carry nothing: every step is right. A sample
+    # with an end point inside the surface is straight whatever the history: every step to it
+    # is right.
     inside = jnp.asarray(np.asarray(model.wrap_inside, bool)).reshape(-1)
+    certain = inside | th.degenerate
     return TendonStepCertificate(
-        jnp.where(sphere, b.exists, cyl_straight) | inside,
-        jnp.where(sphere, sph_pos, cyl_wrapped) | inside,
-        jnp.where(sphere, sph_neg, cyl_wrapped) | inside,
+        jnp.where(sphere, b.exists, cyl_straight) | th.straight | certain,
+        jnp.where(sphere, sph_pos, cyl_wrapped) | certain,
+        jnp.where(sphere, sph_neg, cyl_wrapped) | certain,
     )
 
 

@@ -84,11 +84,17 @@ class TendonLengths(NamedTuple):
 
     Attributes:
         length: (ntendon,) tendon lengths, length unit.
-        valid: (ntendon,) every wrap segment of the tendon admits its path (always True for a
-            tendon of sites and pulleys only).
+        valid: (ntendon,) the length is the model's: every wrap segment of the tendon admits
+            its path for its state (always True for a tendon of sites and pulleys only). A
+            segment with an end site inside its surface (`wrap_degenerate`) is straight by
+            MuJoCo's convention, and that straight path is valid.
         wrap_length: (nwrap,) length of each wrap segment (straight parts + arc), undivided.
         wrap_angle: (nwrap,) differentiable wrap angle of each wrap segment, rad.
         wrap_valid: (nwrap,) the kernel's `valid` of each wrap segment.
+        wrap_degenerate: (nwrap,) an end site of the wrap segment lies inside its surface
+            (cylinder: closer to the axis than the radius, i.e. inside the cross-section;
+            sphere: inside the sphere; an inside wrap: inside or on the circle), where
+            MuJoCo's ``mju_wrap`` returns -1 and the segment is straight by definition.
     """
 
     length: jax.Array
@@ -96,6 +102,7 @@ class TendonLengths(NamedTuple):
     wrap_length: jax.Array
     wrap_angle: jax.Array
     wrap_valid: jax.Array
+    wrap_degenerate: jax.Array
 
 
 def _idx(values) -> jax.Array:
@@ -326,6 +333,7 @@ def _wrap_segments_eval(ctx: _Context, state: WrapSegmentState | None, want_path
                     tuple(wp.tangent1[j, ..., i] for i in range(3)),
                     wp.angle[j],
                     wp.valid[j],
+                    wp.degenerate[j],
                 )
     return states, paths
 
@@ -760,17 +768,19 @@ def _evaluate(
         wlen = _rows([p.length for p in wp_list], batch)
         wang = _rows([p.angle for p in wp_list], batch)
         wval = _rows([p.valid for p in wp_list], batch)
+        wdeg = _rows([p.degenerate for p in wp_list], batch)
         per_t: list = [[] for _ in range(nt)]
         for k, w in enumerate(ws):
             per_t[w.tendon].append(wp_list[k].valid)
         valid = _rows(
             [functools.reduce(jnp.logical_and, v) if v else True for v in per_t], batch, bool
         )
-        tl = TendonLengths(L, valid, wlen, wang, wval)
+        tl = TendonLengths(L, valid, wlen, wang, wval, wdeg)
         mstate = WrapSegmentState(*[_rows(list(f), batch) for f in zip(*st_list, strict=True)])
     else:
         z = jnp.zeros((0, *batch), dt)
-        tl = TendonLengths(L, valid, z, z, jnp.zeros((0, *batch), bool))
+        zb = jnp.zeros((0, *batch), bool)
+        tl = TendonLengths(L, valid, z, z, zb, zb)
         mstate = _empty_state(dt, batch)
     if not jacobian:
         return TendonKinematics(tl, None, mstate)
@@ -983,9 +993,7 @@ def _wrap_arrays(g: _Gathered, state: WrapSegmentState | None, want_path: bool =
         st_parts.append(WrapSegmentState(*st))
         if want_path:
             wp = mod.path(p0, p1, radius, st)
-            wp_parts.append(
-                WrapSegmentPath(wp.length, vec(wp.tangent0), vec(wp.tangent1), wp.angle, wp.valid)
-            )
+            wp_parts.append(wp._replace(tangent0=vec(wp.tangent0), tangent1=vec(wp.tangent1)))
         order.append(i)
     inv = np.argsort(np.concatenate(order))
 
@@ -1129,10 +1137,11 @@ def _evaluate_gathered(
         tw = np.asarray([w.tendon for w in ws], np.int64)
         parts_t.append(tw)
         valid = _gather_sums((~wp.valid).astype(dt), tw, nt) == 0
-        tl_w = (wp.length, wp.angle, wp.valid)
+        tl_w = (wp.length, wp.angle, wp.valid, wp.degenerate)
     else:
         st, z = _empty_state(dt, batch), jnp.zeros((0, *batch), dt)
-        tl_w = (z, z, jnp.zeros((0, *batch), bool))
+        zb = jnp.zeros((0, *batch), bool)
+        tl_w = (z, z, zb, zb)
     if parts_L:
         Lp = jnp.concatenate(parts_L)
         L = _gather_sums(materialized(Lp, g.ref) if batch else Lp, np.concatenate(parts_t), nt)

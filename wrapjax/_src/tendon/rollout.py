@@ -63,10 +63,18 @@ class TendonOutput(NamedTuple):
     Attributes:
         length: (T, ntendon) tendon lengths, length unit.
         jacobian: (T, ntendon, nv) dL/dqvel (MuJoCo's ten_J convention, dense).
-        valid: (T, ntendon) every wrap segment of the tendon admits its path and its history is
-            trustworthy (no step too coarse for the branch choice).
+        valid: (T, ntendon) the length is the model's: every wrap segment of the tendon admits
+            its path and its history is trustworthy (no step too coarse for the branch choice).
+            A segment with an end site inside its surface (`wrap_degenerate`) is straight, by
+            MuJoCo's convention, whatever its history; that is valid, and the steps into it
+            (and a straight segment's steps out of it) are certified (docs/model.md 8.1).
         side, turns, angle, ok: (T, nwrap) the wrap state at each sample (`TendonState`).
         wrap_angle: (T, nwrap) differentiable wrap angle of each wrap segment, rad.
+        wrap_degenerate: (T, nwrap) an end site of the wrap segment is inside its surface
+            (cylinder: inside the cross-section; sphere: inside the sphere), where MuJoCo's
+            path is straight by definition (``TendonLengths.wrap_degenerate``). The length is
+            discontinuous where a wrapped segment's site enters the surface, or a site leaves
+            it while the straight segment cuts the surface (MuJoCo's as well).
     """
 
     length: jax.Array
@@ -77,6 +85,7 @@ class TendonOutput(NamedTuple):
     angle: jax.Array
     ok: jax.Array
     wrap_angle: jax.Array
+    wrap_degenerate: jax.Array
 
 
 def _check_model(model) -> None:
@@ -202,5 +211,6 @@ def tendon_rollout(
         angle=states.angle,
         ok=states.ok,
         wrap_angle=tl.wrap_angle,
+        wrap_degenerate=tl.wrap_degenerate,
     )
     return TendonState(*state_T), out

@@ -347,11 +347,14 @@ def test_point_on_the_axis_or_at_the_centre_has_no_bound_and_no_nan():
     for x in b:
         assert not np.any(np.isnan(np.asarray(x)))
     ex = np.asarray(b.exists)
-    assert not ex[:, 0].any() and not ex[:, 1].any()  # no bound: flagged at every step
+    assert not ex[:, 0].any() and not ex[:, 1].any()  # no bound at any step
     assert ex[:, 2].all()
     assert np.isinf(np.asarray(b.wrap_rad)[:, :2]).all()
+    # ... but a site on the axis (inside the cross-section) or at the centre makes the segment
+    # straight by MuJoCo's convention whatever the history: every step to such a sample is
+    # certain, for every previous side (it used to be flagged, though nothing is chosen there).
     for x in c:
-        assert not np.asarray(x)[:, :2].any() and np.asarray(x)[:, 2].all()
+        assert np.asarray(x).all()
 
 
 def test_shapes_no_wraps_one_sample_and_errors():

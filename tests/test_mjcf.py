@@ -155,3 +155,28 @@ def test_load_mjcf_in_float32():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split() == ["float32", "6"]
+
+
+def test_model_repr_is_a_short_summary():
+    """`print(model)` gives a few lines of counts, never the arrays (myo-sim's elbow: 29 bodies,
+    2 hinges, 6 tendons, 4 cylinder and 2 sphere wraps); an inside wrap and pulleys are
+    counted, and the summary works on a traced model."""
+    import jax
+
+    from tests.mjcf_models import SITES_XML
+    from tests.test_kernel_inside import mjcf as inside_mjcf
+
+    model = wj.load_mjcf(os.path.join(MYO, "elbow", "myoelbow_2dof6muscles.xml"))
+    text = repr(model)
+    assert str(model) == text and len(text.splitlines()) <= 6 and len(text) < 400
+    for part in ("bodies: 29", "joints: 2 (hinge 2), nq 2, nv 2", "spatial 6, fixed 0",
+                 "wraps: 6 (cylinder 4, sphere 2; inside 0)", "pulleys: 0"):  # fmt: skip
+        assert part in text, (part, text)
+    assert str(model.body_pos.dtype) in text.splitlines()[0]
+    text = repr(wj.load_mjcf(inside_mjcf()))
+    assert "joints: 7 (ball 1, slide 6), nq 10, nv 9" in text
+    assert "(cylinder 1, sphere 1; inside 2)" in text
+    assert "pulleys: 2" in repr(wj.load_mjcf(SITES_XML))
+    seen = []
+    jax.jit(lambda m: seen.append(repr(m)) or m.qpos0)(model)
+    assert seen == [repr(model)]

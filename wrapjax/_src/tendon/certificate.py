@@ -73,7 +73,24 @@ integral as the cylinder's azimuth). Then:
 
 Where a bound does not exist (a point may enter the surface within the step, a point on the
 cylinder's axis or at the sphere's centre, p0, the centre and p1 collinear) the angle bounds
-are +inf and ``exists`` is False: the step is not certified. Sample 0 is a zero step (the
+are +inf and ``exists`` is False: the step is not certified, except as follows.
+
+**Inside** (an end point inside the surface: the cylinder's cross-section, the sphere). The
+segment is then straight by MuJoCo's convention whatever the history (``mju_wrap`` returns -1;
+the kernels' `transition` resets the state to straight there). So (`tendon_step_certificate`):
+
+* a step to a sample with an end point inside is certified for every previous side;
+* a straight segment's step is certified when a point may pass inside during it (the state is
+  reset to straight there, and a wrap is entered as the point leaves, at once, on the side the
+  segment cuts): on the cylinder where both points stay off the axis (``rho_lo > 0``) and
+  ``|Delta(t-1)| + b < pi`` with ``b`` the azimuth bound computed from ``rho_lo > 0``: the lifted
+  ``Delta`` then stays in (-pi, pi) over the step, equal to the unlifted one, so the rule's entry
+  side and depth at t are the continuous model's, whenever the last exit was; on the sphere
+  where the plane normal stays defined (``c_lo > 0``; entries are always the shorter way);
+* a wrapped segment whose point may pass inside within the step and is outside at t is not
+  certified (the state may have been reset in between).
+
+`TendonStepBound` is unchanged by this (``exists``: both points stay outside). Sample 0 is a zero step (the
 state is given at ``Q[0]``). Everything is gradient-free, jit- and vmap-compatible; the static
 structure (which joints lie between which point and which surface) is planned in numpy.
 
@@ -147,10 +164,13 @@ class TendonStepCertificate(NamedTuple):
 
     Attributes:
         straight: for a segment straight at t - 1 (cylinder: ``delta_rad < pi``; sphere: the
-            bound exists).
+            bound exists; or the step through the surface of the module docstring, "Inside").
         side_pos: for a segment wrapped on side +1 (cylinder: ``wrap_rad < pi``; sphere:
             ``normal_rad < pi / 2``).
         side_neg: for side -1 (cylinder: as side +1; sphere: also ``long_arc_max_rad <= pi``).
+
+    All three are True where sample t has an end point inside the surface (straight whatever
+    the history) and for MuJoCo's inside wraps (nothing carried).
     """
 
     straight: jax.Array

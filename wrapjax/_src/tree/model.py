@@ -430,6 +430,40 @@ class Model:
         name = self.tendon_names[t]
         return f"tendon {t + 1}" + (f" ({name!r})" if name and name != f"tendon {t + 1}" else "")
 
+    def __repr__(self) -> str:
+        """A few lines of counts (never the arrays): name (if any), bodies, joints by type,
+        nq / nv, sites, tendons (spatial / fixed: a tendon whose path has a "joint" element is
+        fixed), wrap segments by surface type (and MuJoCo's inside wraps), pulleys, and the
+        leaves' dtype. Reads only static data and dtypes, so it also works on a traced model."""
+        name = getattr(self, "name", None)
+        title = "Model" + (f" {name!r}" if name else "")
+        dtypes = sorted({str(getattr(x, "dtype", type(x).__name__)) for x in _flatten(self)[0]})
+
+        def counts(items, order) -> str:
+            items = list(items)
+            keys = [k for k in order if k in items] + sorted(set(items) - set(order))
+            return ", ".join(f"{k} {items.count(k)}" for k in keys)
+
+        fixed = sum(any(e.kind == "joint" for e in path) for path in self.tendons)
+        ws = self.wrap_segments
+        kinds = [self.wrap_type[w.surface] for w in ws]
+        inside = sum(bool(v) for v in self.wrap_inside)
+        pulleys = sum(e.kind == "pulley" for path in self.tendons for e in path)
+        lines = [
+            f"{title} ({'/'.join(dtypes)})",
+            f"  bodies: {self.nbody} (world included), sites: {self.nsite}",
+            f"  joints: {self.njnt}"
+            + (f" ({counts(self.jnt_type, JOINT_TYPES)})" if self.njnt else "")
+            + f", nq {self.nq}, nv {self.nv}",
+            f"  tendons: {self.ntendon} (spatial {self.ntendon - fixed}, fixed {fixed})",
+            f"  wraps: {len(ws)}"
+            + (f" ({counts(kinds, WRAP_TYPES)}; inside {inside})" if ws else "")
+            + f" on {len(self.wrap_type)} surfaces, pulleys: {pulleys}",
+        ]
+        return "\n".join(lines)
+
+    __str__ = __repr__
+
 
 def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -> None:
     label = model.tendon_label(t)

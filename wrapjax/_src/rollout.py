@@ -15,6 +15,7 @@ So reverse-mode gradients never run through the recurrence.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -454,7 +455,14 @@ def rollout(
         `RolloutOutput`.
     """
     _check_inputs(robot, R, state0, substeps)
-    R = jnp.asarray(R, dtype=robot.P.dtype)
+    return _rollout(robot, jnp.asarray(R, dtype=robot.P.dtype), state0, max_step_rad, substeps)
+
+
+# The public functions check their inputs in Python and run a module-level jitted function:
+# compiled once per robot structure, shapes, dtypes and static options and reused by later
+# direct calls (inlined under an outer jit); `max_step_rad` is traced (no recompile).
+@functools.partial(jax.jit, static_argnums=(4,))
+def _rollout(robot: Robot, R: jax.Array, state0: WrapState, max_step_rad, substeps: int):
     # The geometry is computed once and stored: without the barrier XLA fuses it (now cheap
     # arithmetic, see `atan2`) into every consumer of stages 1 to 3 and recomputes it there.
     geom = jax.lax.optimization_barrier(cable_geometries(robot, R))
@@ -502,7 +510,14 @@ def step(
     Returns:
         `(new_state, out)` with `out` a `RolloutOutput` of (m,) / (m, 3) arrays.
     """
-    new_state, out = rollout(robot, jnp.asarray(R)[None], state, max_step_rad=max_step_rad)
+    R = jnp.asarray(R)[None]
+    _check_inputs(robot, R, state, 1)
+    return _step(robot, state, jnp.asarray(R, dtype=robot.P.dtype), max_step_rad)
+
+
+@jax.jit
+def _step(robot: Robot, state: WrapState, R: jax.Array, max_step_rad):
+    new_state, out = _rollout(robot, R, state, max_step_rad, 1)
     return new_state, jax.tree_util.tree_map(lambda x: x[0], out)
 
 
@@ -513,10 +528,16 @@ def pose_kinematics(
 
     Useful for sweeps that fix each cable's branch; `valid` only checks the geometry.
     """
-    R = jnp.asarray(R, dtype=robot.P.dtype)[None]
+    dt = robot.P.dtype
+    return _pose_kinematics(
+        robot, jnp.asarray(R, dt), jnp.asarray(lam, jnp.int32), jnp.asarray(w_state, dt)
+    )
+
+
+@jax.jit
+def _pose_kinematics(robot: Robot, R, lam, w_state) -> RolloutOutput:
+    R, lam, w_state = R[None], lam[None], w_state[None]
     geom = cable_geometries(robot, R)
-    lam = jnp.asarray(lam, jnp.int32)[None]
-    w_state = jnp.asarray(w_state, robot.P.dtype)[None]
     length, w, B, u, b, jac = _kinematics_all(robot, R, geom, lam, w_state)
     n = jnp.floor(jax.lax.stop_gradient(w) / (2 * math.pi)).astype(jnp.int32)
     # A free cable is only a valid path while its straight segment clears the link.

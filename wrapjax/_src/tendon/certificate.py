@@ -90,9 +90,11 @@ the kernels' `transition` resets the state to straight there). So (`tendon_step_
 * a wrapped segment whose point may pass inside within the step and is outside at t is not
   certified (the state may have been reset in between).
 
-`TendonStepBound` is unchanged by this (``exists``: both points stay outside). Sample 0 is a zero step (the
-state is given at ``Q[0]``). Everything is gradient-free, jit- and vmap-compatible; the static
-structure (which joints lie between which point and which surface) is planned in numpy.
+`TendonStepBound` is unchanged by this (``exists``: both points stay outside).
+
+Sample 0 is a zero step (the state is given at ``Q[0]``). Everything is gradient-free, jit- and
+vmap-compatible; the static structure (which joints lie between which point and which surface)
+is planned in numpy.
 
 Cost per step: one forward kinematics (body poses, sites, surfaces and every joint's world
 anchor and axis, in parallel over samples, outside the rollout's scan), then a few flops per
@@ -575,6 +577,11 @@ def tendon_step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
         `TendonStepBound` of (T, nwrap) arrays (row 0: the zero step at ``Q[0]``).
     """
     _check(model, Q)
+    return _step_bound(model, jnp.asarray(Q, model.body_pos.dtype))
+
+
+@jax.jit
+def _step_bound(model: Model, Q: jax.Array) -> TendonStepBound:
     return _bounds(model, Q)[0]
 
 
@@ -641,6 +648,12 @@ def tendon_step_certificate(model: Model, Q: jax.Array) -> TendonStepCertificate
     from `tendon_step_bound` and the kernels' aliasing limits (module docstring), with the
     steps that end points inside the surface make certain (module docstring, "Inside")."""
     _check(model, Q)
+    return _step_certificate(model, jnp.asarray(Q, model.body_pos.dtype))
+
+
+# Module-level jits (compiled once per model structure and shapes, reused by direct calls).
+@jax.jit
+def _step_certificate(model: Model, Q: jax.Array) -> TendonStepCertificate:
     b, th = _bounds(model, Q)
     sphere = jnp.asarray(
         np.asarray([model.wrap_type[w.surface] == "sphere" for w in model.wrap_segments], bool)

@@ -512,10 +512,8 @@ def tendon_kinematics_batch(
     if not isinstance(sparse_jacobian, bool):
         raise ValueError(f"sparse_jacobian: expected a bool, got {sparse_jacobian!r}")
     if out is not None:
-        _check_out(
-            out, jax.eval_shape(lambda: _batch(model, Q, state, chunk, lanes, sparse_jacobian))
-        )
-    return _batch(model, Q, state, chunk, lanes, sparse_jacobian, out)
+        _check_out(out, _batch_jit.eval_shape(model, Q, state, chunk, lanes, sparse_jacobian))
+    return _batch_jit(model, Q, state, chunk, lanes, sparse_jacobian, out)
 
 
 def _check_out(out, expected: TendonKinematics) -> None:
@@ -592,6 +590,11 @@ def _batch(model: Model, Q: jax.Array, state, chunk, lanes, sparse: bool, out=No
         return k._replace(jacobian=k.jacobian.reshape(q.shape[0], -1)[:, present])
 
     return _chunked(fn, Q, state, chunk or BATCH_CHUNK, lanes or BATCH_LANES, out)
+
+
+# Module-level: compiled once per model structure, shapes, dtypes and static options, and
+# reused by later direct calls (inlined under an outer jit, which may donate `out`).
+_batch_jit = jax.jit(_batch, static_argnums=(3, 4, 5))
 
 
 def _chunk_size(c: int, chunk: int) -> int:

@@ -601,6 +601,28 @@ def tendon_pose_from_lengths(
     _check_state(model, state, "state")
     _check_q(model, q_guess, "q_guess")
     options = _options(iterations, residual_tol, length_std)
+    dt = model.body_pos.dtype
+    return _pose(
+        model,
+        jnp.asarray(lengths, dt),
+        TendonState(*(jnp.asarray(f) for f in state)),
+        jnp.asarray(q_guess, dt),
+        options.residual_tol,
+        options.length_std,
+        max_step_rad,
+        transitions=transitions,
+        iterations=options.iterations,
+    )
+
+
+# Module-level jits of the solvers (after the checks): compiled once per model structure,
+# shapes, dtypes and static options, reused by later direct calls; inlined under an outer jit.
+@functools.partial(jax.jit, static_argnames=("transitions", "iterations"))
+def _pose(
+    model, lengths, state, q_guess, residual_tol, length_std, max_step_rad, *, transitions,
+    iterations,
+):  # fmt: skip
+    options = SolverOptions(iterations, residual_tol, length_std)
     L, q0, ref, (xtol, rtol) = _prepare(lengths, q_guess, state, model, options)
     q_start = _clip(jax.lax.stop_gradient(model), _limits(model), q0)
     est, _ = _estimate(
@@ -658,6 +680,22 @@ def tendon_track(
     _check_state(model, state0, "state0")
     _check_q(model, q0, "q0")
     options = _options(iterations, residual_tol, length_std)
+    dt = model.body_pos.dtype
+    return _track(
+        model,
+        jnp.asarray(L, dt),
+        TendonState(*(jnp.asarray(f) for f in state0)),
+        jnp.asarray(q0, dt),
+        options.residual_tol,
+        options.length_std,
+        max_step_rad,
+        iterations=options.iterations,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("iterations",))
+def _track(model, L, state0, q0, residual_tol, length_std, max_step_rad, *, iterations):
+    options = SolverOptions(iterations, residual_tol, length_std)
     L, q0, s0, (xtol, rtol_all) = _prepare(L, q0, state0, model, options)
     model_ng = jax.lax.stop_gradient(model)
     lim = _limits(model)

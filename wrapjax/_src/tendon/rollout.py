@@ -107,6 +107,16 @@ def tendon_state(model: Model, q: jax.Array) -> TendonState:
     q = jnp.asarray(q, model.body_pos.dtype)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
+    return _tendon_state(model, q)
+
+
+# The public functions check their inputs in Python and run one module-level jitted function:
+# compiled once per model structure, shapes and dtypes (the `Model` is a pytree whose
+# structure is static aux data) and reused by later direct calls; under an outer jit, vmap or
+# grad they are inlined. (Jitting a fresh closure, or running the scan and loops eagerly, traced
+# and compiled them again at every call.)
+@jax.jit
+def _tendon_state(model: Model, q: jax.Array) -> TendonState:
     return TendonState(*memoryless_state_at(model, q))
 
 
@@ -149,7 +159,13 @@ def tendon_rollout(
         `(state_T, out)`: the state after the last sample and the per-sample `TendonOutput`.
     """
     _check_rollout(model, Q, state0)
-    Q = jnp.asarray(Q, model.body_pos.dtype)
+    return _rollout(model, jnp.asarray(Q, model.body_pos.dtype), state0, max_step_rad)
+
+
+@jax.jit
+def _rollout(model: Model, Q: jax.Array, state0, max_step_rad):
+    """`tendon_rollout` after its checks (Q in the model's dtype; `max_step_rad` traced: a new
+    value does not recompile)."""
     model_ng = jax.lax.stop_gradient(model)
     geom = jax.vmap(lambda q: wrap_geometry(model_ng, q))(jax.lax.stop_gradient(Q))
 
@@ -181,7 +197,14 @@ def tendon_rollout(
         new = new._replace(ok=new.ok & s.ok & ~t.ambiguous)
         return new, new
 
-    s0 = jax.lax.stop_gradient(WrapSegmentState(*state0))
+    side0, turns0, angle0, ok0 = state0
+    s0 = WrapSegmentState(
+        jnp.asarray(side0, jnp.int32),
+        jnp.asarray(turns0, jnp.int32),
+        jnp.asarray(angle0, Q.dtype),
+        jnp.asarray(ok0, bool),
+    )
+    s0 = jax.lax.stop_gradient(s0)
     state_T, states = jax.lax.scan(body, s0, (geom, geom_prev))
     # The step certificate (tendon/certificate.py): a step whose branch choice is not provably
     # right marks the segment's history untrustworthy from there on (cumulative, like ok).

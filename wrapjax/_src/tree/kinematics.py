@@ -126,6 +126,12 @@ def body_poses(model: Model, q: jax.Array) -> BodyPoses:
     q = jnp.asarray(q)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
+    return _body_poses(model, q)
+
+
+@jax.jit
+def _body_poses(model: Model, q: jax.Array) -> BodyPoses:
+    # Module-level: compiled once per model structure and shape, reused by direct calls.
     xpos, xquat = _world_transforms(model, q)
     return BodyPoses(xpos, quat_to_mat(xquat))
 

@@ -40,7 +40,9 @@ def compile_events():
 
 
 def _block(x):
-    return jax.tree_util.tree_map(lambda a: a.block_until_ready() if isinstance(a, jax.Array) else a, x)
+    return jax.tree_util.tree_map(
+        lambda a: a.block_until_ready() if isinstance(a, jax.Array) else a, x
+    )
 
 
 @pytest.fixture(scope="module")

@@ -63,10 +63,18 @@ class TendonOutput(NamedTuple):
     Attributes:
         length: (T, ntendon) tendon lengths, length unit.
         jacobian: (T, ntendon, nv) dL/dqvel (MuJoCo's ten_J convention, dense).
-        valid: (T, ntendon) every wrap segment of the tendon admits its path and its history is
-            trustworthy (no step too coarse for the branch choice).
+        valid: (T, ntendon) the length is the model's: every wrap segment of the tendon admits
+            its path and its history is trustworthy (no step too coarse for the branch choice).
+            A segment with an end site inside its surface (`wrap_degenerate`) is straight, by
+            MuJoCo's convention, whatever its history; that is valid, and the steps into it
+            (and a straight segment's steps out of it) are certified (docs/model.md 8.1).
         side, turns, angle, ok: (T, nwrap) the wrap state at each sample (`TendonState`).
         wrap_angle: (T, nwrap) differentiable wrap angle of each wrap segment, rad.
+        wrap_degenerate: (T, nwrap) an end site of the wrap segment is inside its surface
+            (cylinder: inside the cross-section; sphere: inside the sphere), where MuJoCo's
+            path is straight by definition (``TendonLengths.wrap_degenerate``). The length is
+            discontinuous where a wrapped segment's site enters the surface, or a site leaves
+            it while the straight segment cuts the surface (MuJoCo's as well).
     """
 
     length: jax.Array
@@ -77,6 +85,7 @@ class TendonOutput(NamedTuple):
     angle: jax.Array
     ok: jax.Array
     wrap_angle: jax.Array
+    wrap_degenerate: jax.Array
 
 
 def _check_model(model) -> None:
@@ -98,6 +107,16 @@ def tendon_state(model: Model, q: jax.Array) -> TendonState:
     q = jnp.asarray(q, model.body_pos.dtype)
     if q.shape != (model.nq,):
         raise ValueError(f"q: expected shape ({model.nq},), got {q.shape}")
+    return _tendon_state(model, q)
+
+
+# The public functions check their inputs in Python and run one module-level jitted function:
+# compiled once per model structure, shapes and dtypes (the `Model` is a pytree whose
+# structure is static aux data) and reused by later direct calls; under an outer jit, vmap or
+# grad they are inlined. (Jitting a fresh closure, or running the scan and loops eagerly, traced
+# and compiled them again at every call.)
+@jax.jit
+def _tendon_state(model: Model, q: jax.Array) -> TendonState:
     return TendonState(*memoryless_state_at(model, q))
 
 
@@ -140,7 +159,13 @@ def tendon_rollout(
         `(state_T, out)`: the state after the last sample and the per-sample `TendonOutput`.
     """
     _check_rollout(model, Q, state0)
-    Q = jnp.asarray(Q, model.body_pos.dtype)
+    return _rollout(model, jnp.asarray(Q, model.body_pos.dtype), state0, max_step_rad)
+
+
+@jax.jit
+def _rollout(model: Model, Q: jax.Array, state0, max_step_rad):
+    """`tendon_rollout` after its checks (Q in the model's dtype; `max_step_rad` traced: a new
+    value does not recompile)."""
     model_ng = jax.lax.stop_gradient(model)
     geom = jax.vmap(lambda q: wrap_geometry(model_ng, q))(jax.lax.stop_gradient(Q))
 
@@ -172,7 +197,14 @@ def tendon_rollout(
         new = new._replace(ok=new.ok & s.ok & ~t.ambiguous)
         return new, new
 
-    s0 = jax.lax.stop_gradient(WrapSegmentState(*state0))
+    side0, turns0, angle0, ok0 = state0
+    s0 = WrapSegmentState(
+        jnp.asarray(side0, jnp.int32),
+        jnp.asarray(turns0, jnp.int32),
+        jnp.asarray(angle0, Q.dtype),
+        jnp.asarray(ok0, bool),
+    )
+    s0 = jax.lax.stop_gradient(s0)
     state_T, states = jax.lax.scan(body, s0, (geom, geom_prev))
     # The step certificate (tendon/certificate.py): a step whose branch choice is not provably
     # right marks the segment's history untrustworthy from there on (cumulative, like ok).
@@ -202,5 +234,6 @@ def tendon_rollout(
         angle=states.angle,
         ok=states.ok,
         wrap_angle=tl.wrap_angle,
+        wrap_degenerate=tl.wrap_degenerate,
     )
     return TendonState(*state_T), out

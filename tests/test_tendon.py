@@ -294,7 +294,7 @@ def _with_leaves(model, **changes):
     leaves, treedef = jax.tree_util.tree_flatten(model)
     names = ["body_pos", "body_quat", "jnt_axis", "jnt_pos", "jnt_range", "qpos0", "site_pos"]
     names += ["site_quat", "wrap_pos", "wrap_quat", "wrap_radius", "pulley_divisor", "path_capstan"]
-    names += ["fixed_coef"]
+    names += ["fixed_coef", "spool_angle"]
     leaves = [changes.get(n, x) for n, x in zip(names, leaves, strict=True)]
     return jax.tree_util.tree_unflatten(treedef, leaves)
 

@@ -125,6 +125,7 @@ def load_mjcf(source: Any) -> Model:
     # MuJoCo >= 4.2: capstan friction per path element (older versions have none)
     wrap_capstan = getattr(m, "wrap_capstan", np.zeros(m.nwrap))
     surf_of: dict[int, int] = {}
+    spool_angle: list[float] = []  # the spools' winding angles at qpos0 (wrap_prm), path order
     pulleys: list[float] = []
     coefs: list[float] = []  # the fixed tendons' joint coefficients (wrap_prm), path order
     tendons = []
@@ -149,16 +150,23 @@ def load_mjcf(source: Any) -> Model:
             elif wt == W.mjWRAP_PULLEY:
                 path.append(PathElement("pulley", len(pulleys)))
                 pulleys.append(prm)
-            elif wt == spool:
+            elif wt == spool and next_geom:
                 gl = _label("geom", geom_names[obj], obj)
+                nxt = int(m.wrap_objid[k + 1])
                 msg = (
-                    f"spool wrap: {gl} is a spool (a cylinder on a hinge that the tendon winds "
-                    "around by any number of turns, MuJoCo's mjWRAP_SPOOL, the geom's `turns` "
-                    "attribute), which is not supported: remove `turns` and give the geom a "
-                    "sidesite to wrap it as an ordinary cylinder (less than one turn), or model "
-                    "the wound length as a fixed tendon on the drum's hinge (coef = radius)"
+                    f"spool with idlers: {gl} is a spool (MuJoCo's mjWRAP_SPOOL, the geom's "
+                    f"`turns`) followed by {_label('geom', geom_names[nxt], nxt)} with no site "
+                    "between them (the idlers of a spool's wrapping chain), which is not "
+                    "supported: put the fairlead site directly after the spool (a spool followed "
+                    "by a site is supported) and route the tendon from it past the idlers "
+                    "through sites, or wrap each idler between two sites"
                 )
-                refused.append((t, "spool wrap", f"{el}: {msg}"))
+                refused.append((t, "spool with idlers", f"{el}: {msg}"))
+            elif wt == spool:  # anchor site, spool, fairlead site (MuJoCo checked the rest)
+                if obj not in surf_of:
+                    surf_of[obj] = len(surf_of)
+                path.append(PathElement("spool", surf_of[obj]))
+                spool_angle.append(prm)
             elif wt in (W.mjWRAP_SPHERE, W.mjWRAP_CYLINDER):
                 gl = _label("geom", geom_names[obj], obj)
                 if prev_geom:
@@ -235,6 +243,7 @@ def load_mjcf(source: Any) -> Model:
             tendons=tendons,
             path_capstan=capstan,
             fixed_coef=coefs,
+            spool_angle=spool_angle,
             body_names=body_names,
             jnt_names=jnt_names,
             site_names=site_names,

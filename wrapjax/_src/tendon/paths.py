@@ -5,6 +5,10 @@ straight site -> site pieces and site -> surface -> site wrap segments. Each pie
 divided by the divisor of the pulley branch it belongs to (1 before the first pulley) and summed.
 A fixed tendon (a path of hinge / slide joints) adds ``coef * qpos`` per joint element to its
 length and ``coef`` to its ten_J at the joint's dof (`_fixed_indices`; raw qpos, as MuJoCo).
+A spool (`Model.spool_segments`, MuJoCo's mjWRAP_SPOOL) adds the closed-form length of its
+anchor -> drum -> fairlead piece (`_spool_path`; no state: the turns follow from the hinge
+angle) and, to ten_J, the piece from the point where the tendon leaves the drum (a point of
+the drum's body) to the fairlead.
 Wrap segments are evaluated by the surface kernels (`wrapjax/_src/kernels/surface.py`) in the
 surface's local frame, for a given discrete state per wrap segment (`WrapSegmentState`, shapes
 (nwrap,)); `memoryless_wrap_state` gives MuJoCo's own choice at one configuration.
@@ -229,6 +233,97 @@ class _Context:
         for d in sorted(ds - de):
             c = -w * self.point_jacobian_dot(u, xs, d)
             out[d] = out[d] + c if d in out else c
+
+
+def _spool_path(A: tuple, P: tuple, r, sign, ref):
+    """A spool's length and the point where the tendon leaves the drum, elementwise.
+
+    Args:
+        A, P: the anchor and the fairlead in the cylinder's frame (component 3-tuples).
+        r: the radius; sign: +1 where the hinge axis is the cylinder's z axis, -1 where it is
+            opposite; ref: ``spool_angle + (q_hinge - qpos0_hinge)``, the winding angle that
+            the hinge alone would give.
+
+    Returns:
+        (length, leaving point (component 3-tuple, cylinder frame): the tangent point while
+        wound, the anchor otherwise).
+
+    MuJoCo 4.2's spool (matched to its ten_length / ten_J, tests/test_spool.py): angles are
+    measured about the hinge axis. The winding angle ``phi`` is the one congruent mod 2 pi to
+    the angle from the fairlead to the anchor that lies within half a turn of `ref`. In the
+    plane across the axis, the fairlead at distance d > r leaves the drum along its tangent
+    (``tf = sqrt(d^2 - r^2)``, taking ``acos(r / d)`` of the angle); an anchor outside the drum
+    (distance ra >= r) reaches it along a tangent too (``ta = sqrt(ra^2 - r^2)``, ``acos(r /
+    ra)``), one inside it radially (``r - ra``). While ``psi = |phi| - acos(r/d) - acos(r/ra)``
+    (the angle on the drum) is positive the tendon is wound, of length ``sqrt((r - ra or ta +
+    r psi + tf)^2 + dz^2)`` (the path developed onto the plane: the axial offset dz from the
+    anchor to the fairlead spread over it, a helix); otherwise (paid out, and where the
+    fairlead is inside the infinite cylinder, d <= r) it runs straight from the anchor.
+    """
+    two_pi = 2.0 * jnp.pi
+    ax, ay, az = A
+    px, py, pz = P
+    rel = sign * (jnp.arctan2(ay, ax) - jnp.arctan2(py, px))
+    x = rel - ref
+    phi = ref + (x - two_pi * jax.lax.stop_gradient(jnp.round(x / two_pi)))
+    rr = r * r
+    d2 = px * px + py * py
+    ra2 = ax * ax + ay * ay
+    out = d2 > rr  # the fairlead outside the infinite cylinder
+    uf = jnp.where(out, d2 - rr, 0.0)
+    tf = jnp.sqrt(jnp.where(out, uf, 1.0))
+    bf = jnp.arctan2(tf, r)  # acos(r / d)
+    a_out = ra2 >= rr
+    ua = jnp.where(a_out, ra2 - rr, 0.0)
+    ba = jnp.where(a_out, jnp.arctan2(jnp.sqrt(ua), r), 0.0)
+    # The tangents' lengths less the arcs they take (smooth where an end nears the surface).
+    ga = jnp.where(a_out, _tangent_less_arc(ua, r), r - jnp.sqrt(ra2))
+    psi = jnp.abs(phi) - bf - ba
+    wound = out & (psi > 0)
+    dev = ga + _tangent_less_arc(uf, r) + r * jnp.abs(phi)  # developed length while wound
+    dz = pz - az
+    L_w = safe_norm_components(jnp.where(wound, dev, 1.0), dz)
+    L_s = safe_norm_components(px - ax, py - ay, dz)
+    phi_t = jnp.arctan2(py, px) + sign * jnp.sign(phi) * bf
+    frac = jnp.where(wound, (dev - tf) / jnp.where(wound, dev, 1.0), 0.0)
+    T = tuple(
+        jnp.where(wound, t, a)
+        for t, a in zip((r * jnp.cos(phi_t), r * jnp.sin(phi_t), az + dz * frac), A, strict=True)
+    )
+    return jnp.where(wound, L_w, L_s), T
+
+
+@jax.custom_jvp
+def _tangent_less_arc(u, r):
+    """``sqrt(u) - r atan(sqrt(u) / r)`` (u = rho^2 - r^2 >= 0 for a point at distance rho from
+    the axis: its tangent's length less the arc it takes), with the derivatives written out:
+    finite where u = 0 (a point on the surface), where those of the two terms are not."""
+    t = jnp.sqrt(u)
+    return t - r * jnp.arctan2(t, r)
+
+
+@_tangent_less_arc.defjvp
+def _tangent_less_arc_jvp(primals, tangents):
+    u, r = primals
+    du, dr = tangents
+    t = jnp.sqrt(u)
+    s = u + r * r
+    y = t - r * jnp.arctan2(t, r)
+    return y, du * t / (2.0 * s) + dr * (r * t / s - jnp.arctan2(t, r))
+
+
+def _spool_params(model: Model, q: jax.Array, batch: tuple[int, ...] = ()):
+    """Per spool (`spool_segments` order): the radius, the sign of the hinge axis along the
+    cylinder's z axis and `_spool_path`'s ref, as (nspool, 1, ...) / (nspool, *batch) arrays
+    (broadcast against (nspool, *batch))."""
+    sp = model.spool_segments
+    g = np.asarray([s.surface for s in sp], np.int64)
+    j = np.asarray([s.joint for s in sp], np.int64)
+    qa = np.asarray([model.jnt_qposadr[k] for k in j], np.int64)
+    z = quat_to_mat(model.wrap_quat[g])[:, :, 2]
+    sign = jax.lax.stop_gradient(jnp.sign(jnp.sum(model.jnt_axis[j] * z, axis=-1)))
+    ref = _col(model.spool_angle - model.qpos0[qa], batch) + q[qa]
+    return _col(model.wrap_radius[g], batch), _col(sign, batch), ref
 
 
 def _unit(d: tuple) -> tuple:
@@ -777,6 +872,20 @@ def _evaluate(
             for d in set(straight) | set(wrapped):
                 c = jnp.where(is_w, wrapped.get(d, 0.0), straight.get(d, 0.0)) / div[k]
                 out[d] = out[d] + c if d in out else c
+    sp = model.spool_segments
+    if sp:  # spools: a closed-form length; ten_J from the leaving point to the fairlead
+        div = _divisors(model, [s.pulley for s in sp])
+        rad, sign, ref = _spool_params(model, q, batch)
+        for k, s in enumerate(sp):
+            A = ctx.site_in_surface(s.site0, s.surface)
+            P = ctx.site_in_surface(s.site1, s.surface)
+            L, T = _spool_path(A, P, rad[k], sign[k], ref[k])
+            ten_L[s.tendon].append(L / div[k])
+            fg, f1 = ctx.surf_frame[s.surface], ctx.site_frame[s.site1]
+            if jacobian and ctx.plan.dofs[fg] != ctx.plan.dofs[f1]:
+                Tw = frame_apply(ctx.surface_world(s.surface), T)
+                x1 = ctx.site_world(s.site1)
+                ctx.piece(ten_J[s.tendon], 1.0 / div[k], Tw, fg, x1, f1, _unit(v_sub(x1, Tw)))
     if model.fixed_elements:  # fixed tendons: coef * qpos per joint, ten_J = coef at its dof
         ft, fq, fd = _fixed_indices(model)
         for k in range(ft.size):
@@ -834,7 +943,8 @@ GATHER_MIN_PIECES = 40
 
 
 def _use_gather(model: Model) -> bool:
-    return len(model.straight_segments) + len(model.wrap_segments) >= GATHER_MIN_PIECES
+    pieces = len(model.straight_segments) + len(model.wrap_segments) + len(model.spool_segments)
+    return pieces >= GATHER_MIN_PIECES
 
 
 def _col(x, batch: tuple[int, ...]) -> jax.Array:
@@ -976,6 +1086,7 @@ def _used_sites(model: Model) -> np.ndarray:
     segments and the sidesites."""
     ids = [i for sg in model.straight_segments for i in (sg.site0, sg.site1)]
     ids += [i for w in model.wrap_segments for i in (w.site0, w.site1, w.sidesite) if i >= 0]
+    ids += [i for sp in model.spool_segments for i in (sp.site0, sp.site1)]
     return np.unique(np.asarray(ids, np.int64))
 
 
@@ -1059,10 +1170,10 @@ def _gather_sums(x: jax.Array, ids: np.ndarray, n: int) -> jax.Array:
 
 def _piece_plan(model: Model):
     """Static plan of the Jacobian's pieces (numpy): per piece its start and end point (index
-    into [sites; tangent points 0; tangent points 1]), tendon, divisor index (into [straight
-    divisors; wrap divisors]), activity (0 always, 1 when its wrap segment is straight, 2 when
-    wrapped) and wrap segment, and the masks (npiece, nv) of the dofs that move only its end
-    (+1) or only its start (-1)."""
+    into [sites; tangent points 0; tangent points 1; spools' leaving points]), tendon, divisor
+    index (into [straight divisors; wrap divisors; spool divisors]), activity (0 always, 1
+    when its wrap segment is straight, 2 when wrapped) and wrap segment, and the masks
+    (npiece, nv) of the dofs that move only its end (+1) or only its start (-1)."""
     ns, nsite, nw = len(model.straight_segments), model.nsite, len(model.wrap_segments)
     plan = frame_plan(model)
     dofs = plan.dofs
@@ -1078,6 +1189,9 @@ def _piece_plan(model: Model):
         rows.append((w.site0, f0, w.site1, f1, w.tendon, ns + k, 1, k))
         rows.append((w.site0, f0, nsite + k, fg, w.tendon, ns + k, 2, k))
         rows.append((nsite + nw + k, fg, w.site1, f1, w.tendon, ns + k, 2, k))
+    for k, sp in enumerate(model.spool_segments):  # always on: leaving point -> fairlead
+        fg, f1 = surf_frame[sp.surface], site_frame[sp.site1]
+        rows.append((nsite + 2 * nw + k, fg, sp.site1, f1, sp.tendon, ns + nw + k, 0, 0))
     rows = [r for r in rows if dofs[r[1]] != dofs[r[3]]]
     nv = model.nv
     sign = np.zeros((len(rows), nv))
@@ -1158,6 +1272,17 @@ def _evaluate_gathered(
         div = _col(_divisors(model, [s.pulley for s in ss]), batch)
         parts_L.append(safe_norm_components(*d) / div)
         parts_t.append(np.asarray([s.tendon for s in ss], np.int64))
+    sp = model.spool_segments
+    if sp:
+        sa = np.asarray([x.site0 for x in sp], np.int64)
+        sf = np.asarray([x.site1 for x in sp], np.int64)
+        sgs = np.asarray([x.surface for x in sp], np.int64)
+        rad, sign, ref = _spool_params(model, q, batch)
+        L_sp, T_sp = _spool_path(
+            g.sites_in_surfaces(sa, sgs), g.sites_in_surfaces(sf, sgs), rad, sign, ref
+        )
+        parts_L.append(L_sp / _col(_divisors(model, [x.pulley for x in sp]), batch))
+        parts_t.append(np.asarray([x.tendon for x in sp], np.int64))
     if model.fixed_elements:
         ft, fq, _ = _fixed_indices(model)
         parts_L.append(_col(model.fixed_coef, batch) * q[fq])
@@ -1205,16 +1330,21 @@ def _evaluate_gathered(
     if not start.size:  # only fixed tendons move with the dofs
         return finish(val_f)
     nsite = model.nsite
+    extra = []  # world points after the sites: tangent points 0, 1, spools' leaving points
     if ws:
         sg = np.asarray([w.surface for w in ws], np.int64)
         c, R = _take(g.surf_c, sg), _take(g.surf_R, sg)
-        T0, T1 = v_add(c, m_vec(R, wp.tangent0)), v_add(c, m_vec(R, wp.tangent1))
-        tangents = tuple(jnp.concatenate([a, b]) for a, b in zip(T0, T1, strict=True))
+        extra += [v_add(c, m_vec(R, wp.tangent0)), v_add(c, m_vec(R, wp.tangent1))]
+    if sp:
+        c, R = _take(g.surf_c, sgs), _take(g.surf_R, sgs)
+        extra.append(v_add(c, m_vec(R, T_sp)))
+    if extra:
+        tangents = tuple(jnp.concatenate(xs) for xs in zip(*extra, strict=True))
 
-    def points(idx):  # rows idx of [sites; tangent points 0; tangent points 1]
+    def points(idx):  # rows idx of [sites; tangent points 0; tangent points 1; spools']
         on_site = idx < nsite
         x = g.sites(np.where(on_site, idx, g.used[0]))
-        if not ws or on_site.all():
+        if not extra or on_site.all():
             return x
         t = _take(tangents, np.maximum(idx - nsite, 0))
         m = _col(on_site, batch)
@@ -1236,7 +1366,11 @@ def _evaluate_gathered(
     ang = v_dot(v_sub(x, C), v_cross(up, A))
     lin = v_dot(up, A)
     divs = jnp.concatenate(
-        [_divisors(model, [s.pulley for s in ss]), _divisors(model, [w.pulley for w in ws])]
+        [
+            _divisors(model, [s.pulley for s in ss]),
+            _divisors(model, [w.pulley for w in ws]),
+            _divisors(model, [x.pulley for x in sp]),
+        ]
     )
     w = 1.0 / divs[divi]
     if ws:

@@ -152,6 +152,7 @@ def robot_model(robot: Robot) -> Model:
             pulley_divisor=jnp.zeros((0,), dt),
             path_capstan=jnp.zeros((3 * m,), dt),
             fixed_coef=jnp.zeros((0,), dt),
+            spool_angle=jnp.zeros((0,), dt),
         )
     if not traced:
         with jax.ensure_compile_time_eval():

@@ -23,7 +23,12 @@ The model follows MuJoCo's conventions (mjModel's fields of the same names):
   ``sum_k fixed_coef[k] * qpos[jnt_qposadr[joint_k]]`` (raw qpos: MuJoCo does not subtract
   qpos0) and constant ten_J, the coefficients at the joints' dofs. Spatial and fixed tendons
   mix in one model, in MuJoCo's tendon order; `fixed_coef` holds one coefficient per "joint"
-  element, in tendon then path order (`Model.fixed_elements`). `path_capstan` holds MuJoCo's
+  element, in tendon then path order (`Model.fixed_elements`). A spatial tendon may hold
+  spools (MuJoCo's ``mjWRAP_SPOOL``): a "spool" element between two sites, the anchor (on the
+  cylinder's body) and the fairlead (on a body the drum's hinge does not move), on a cylinder
+  whose body's last joint is a hinge parallel to its axis; the tendon winds around it by any
+  number of turns, counted from the hinge angle (`spool_angle`, `Model.spool_segments`, the
+  formula in tendon/paths.py `_spool_path`); no carried state. `path_capstan` holds MuJoCo's
   capstan friction coefficient of each path element (data only: friction does not change the
   kinematics);
 * mocap bodies (`body_mocap`): children of the world without joints whose pose is model data
@@ -53,6 +58,7 @@ __all__ = [
     "FixedElement",
     "Model",
     "PathElement",
+    "SpoolSegment",
     "StraightSegment",
     "WrapSegment",
 ]
@@ -69,9 +75,10 @@ class PathElement(NamedTuple):
     """One element of a tendon's path.
 
     Attributes:
-        kind: "site", "wrap" or "pulley" (spatial tendons), or "joint" (fixed tendons: every
-            element of a fixed tendon is a joint).
-        index: site index ("site"), wrap-surface index ("wrap"), pulley index into
+        kind: "site", "wrap", "spool" or "pulley" (spatial tendons), or "joint" (fixed
+            tendons: every element of a fixed tendon is a joint).
+        index: site index ("site"), wrap-surface index ("wrap", and "spool": a cylinder the
+            tendon winds around, MuJoCo's mjWRAP_SPOOL), pulley index into
             `Model.pulley_divisor` ("pulley") or joint index ("joint", a hinge or slide; its
             coefficient is the element's entry of `Model.fixed_coef`, see `fixed_elements`).
         sidesite: site index of the wrap's sidesite, -1 for none (only for "wrap").
@@ -98,6 +105,19 @@ class FixedElement(NamedTuple):
     tendon: int
     joint: int
     coef: int  # index into fixed_coef
+
+
+class SpoolSegment(NamedTuple):
+    """An anchor -> spool -> fairlead piece of a tendon (static plan; `Model.spool_segments`,
+    tendon then path order, the order of `Model.spool_angle`)."""
+
+    tendon: int
+    site0: int  # the anchor, on the drum's body
+    surface: int  # the drum: a cylinder
+    site1: int  # the fairlead
+    joint: int  # the drum's hinge: the last joint of the cylinder's body
+    spool: int  # index into spool_angle
+    pulley: int
 
 
 class WrapSegment(NamedTuple):
@@ -127,6 +147,7 @@ _LEAVES = (
     "pulley_divisor",
     "path_capstan",
     "fixed_coef",
+    "spool_angle",
 )
 _STATIC = (
     "body_parent",
@@ -220,6 +241,12 @@ class Model:
             with pulleys (MuJoCo's rules).
         fixed_coef: (nfixed,) coefficients of the fixed tendons' joint elements (finite), in
             tendon then path order (`fixed_elements`); empty without fixed tendons.
+        spool_angle: (nspool,) per spool (`spool_segments` order), MuJoCo's ``wrap_prm`` of
+            it: the winding angle at qpos0 (rad, about the drum's hinge axis, from the fairlead
+            to the anchor; ``turns`` = angle / 2 pi). At q the winding angle is the one
+            congruent mod 2 pi to the geometric angle that lies within half a turn of
+            ``spool_angle + (q_hinge - qpos0_hinge)`` (MuJoCo's rule); changing the anchor or
+            fairlead leaves moves it continuously, as MuJoCo's mj_setConst does.
         body_parent: parent of each body (-1 for the world).
         body_mocap: per body, whether it is a mocap body (a child of the world without
             joints, fixed at its `body_pos` / `body_quat`; see the module doc).
@@ -255,6 +282,7 @@ class Model:
     pulley_divisor: jax.Array
     path_capstan: jax.Array
     fixed_coef: jax.Array
+    spool_angle: jax.Array
     body_parent: tuple[int, ...]
     body_mocap: tuple[bool, ...]
     jnt_type: tuple[str, ...]
@@ -297,6 +325,7 @@ class Model:
         tendons=(),
         path_capstan=None,
         fixed_coef=(),
+        spool_angle=(),
         body_names=None,
         jnt_names=None,
         site_names=None,
@@ -446,6 +475,7 @@ class Model:
         s(self, "tendons", paths)
         s(self, "path_capstan", _capstan(self, path_capstan))
         s(self, "fixed_coef", _fixed_coef(self, fixed_coef))
+        s(self, "spool_angle", _spool_angle(self, spool_angle))
         s(self, "wrap_inside", _wrap_inside(self))
 
     # ----- sizes -----------------------------------------------------------------------
@@ -495,6 +525,10 @@ class Model:
         return _plan(self)[1]
 
     @property
+    def spool_segments(self) -> tuple[SpoolSegment, ...]:
+        return _plan(self)[2]
+
+    @property
     def fixed_elements(self) -> tuple[FixedElement, ...]:
         """The joint elements of the fixed tendons, tendon then path order (`fixed_coef`'s)."""
         out = []
@@ -535,6 +569,7 @@ class Model:
         kinds = [self.wrap_type[w.surface] for w in ws]
         inside = sum(bool(v) for v in self.wrap_inside)
         pulleys = sum(e.kind == "pulley" for path in self.tendons for e in path)
+        spools = len(self.spool_segments)
         lines = [
             f"{title} ({'/'.join(dtypes)})",
             f"  bodies: {self.nbody} (world included), sites: {self.nsite}",
@@ -544,7 +579,8 @@ class Model:
             f"  tendons: {self.ntendon} (spatial {self.ntendon - fixed}, fixed {fixed})",
             f"  wraps: {len(ws)}"
             + (f" ({counts(kinds, WRAP_TYPES)}; inside {inside})" if ws else "")
-            + f" on {len(self.wrap_type)} surfaces, pulleys: {pulleys}",
+            + f" on {len(self.wrap_type)} surfaces, pulleys: {pulleys}"
+            + (f", spools: {spools}" if spools else ""),
         ]
         return "\n".join(lines)
 
@@ -606,14 +642,16 @@ def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -
         raise ValueError(f"{label}: a spatial tendon needs at least two path elements")
     for k, e in enumerate(path):
         where = f"{label}, element {k + 1}"
-        if e.kind not in ("site", "wrap", "pulley"):
+        if e.kind not in ("site", "wrap", "spool", "pulley"):
             hint = (
                 " (a joint belongs to a fixed tendon, whose elements are all joints)"
                 if e.kind == "joint"
                 else ""
             )
-            raise ValueError(f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'pulley'){hint}")
-        hi = {"site": nsite, "wrap": nsurf, "pulley": npul}[e.kind]
+            raise ValueError(
+                f"{where}: kind {e.kind!r} not in ('site', 'wrap', 'spool', 'pulley'){hint}"
+            )
+        hi = {"site": nsite, "wrap": nsurf, "spool": nsurf, "pulley": npul}[e.kind]
         if not 0 <= int(e.index) < hi:
             raise ValueError(f"{where}: {e.kind} index {e.index} outside [0, {hi})")
         if e.kind == "wrap":
@@ -623,6 +661,8 @@ def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -
             nxt = path[k + 1].kind if k + 1 < len(path) else None
             if prev != "site" or nxt != "site":
                 raise ValueError(f"{where}: a wrap surface must sit between two sites")
+        if e.kind == "spool":
+            _check_spool(model, where, path, k)
         if e.kind == "pulley":
             # MuJoCo accepts a pulley first: it divides the first branch (mj_tendon).
             if k == len(path) - 1:
@@ -636,10 +676,101 @@ def _check_path(model: Model, t: int, path, nsite: int, nsurf: int, npul: int) -
         raise ValueError(f"{label}: a spatial tendon must start and end with a site")
 
 
+def _drum_joint(model: Model, body: int) -> int:
+    """The last joint of `body` (-1 for none): a spool's hinge."""
+    js = [j for j, b in enumerate(model.jnt_body) if b == body]
+    return js[-1] if js else -1
+
+
+def _moves_with(model: Model, b: int, top: int) -> bool:
+    """Body b is `top` or below it (moved by top's joints)."""
+    while b > 0:
+        if b == top:
+            return True
+        b = model.body_parent[b]
+    return b == top
+
+
+def _check_spool(model: Model, where: str, path, k: int) -> None:
+    """MuJoCo's requirements on a spool (mjWRAP_SPOOL) without idlers: anchor site, spool,
+    fairlead site; a cylinder whose body's last joint is a hinge parallel to its axis; the
+    anchor on that body, off the axis; the fairlead on a body the hinge does not move."""
+    prev = path[k - 1] if k > 0 else None
+    nxt = path[k + 1] if k + 1 < len(path) else None
+    if prev is None or prev.kind != "site" or nxt is None or nxt.kind != "site":
+        raise ValueError(
+            f"{where}: a spool must sit between two sites, the anchor and the fairlead (a "
+            "spool followed by idlers, MuJoCo's spool wrapping chain, is not supported)"
+        )
+    if int(prev.index) >= model.nsite or int(nxt.index) >= model.nsite:
+        return  # the site indices are refused by the caller
+    if int(path[k].sidesite) != -1:
+        raise ValueError(f"{where}: a spool has no sidesite, got {path[k].sidesite}")
+    g = int(path[k].index)
+    gname = model.wrap_names[g]
+    if model.wrap_type[g] != "cylinder":
+        raise ValueError(
+            f"{where}: spool surface {gname!r} is a {model.wrap_type[g]}, not a cylinder"
+        )
+    body = model.wrap_body[g]
+    j = _drum_joint(model, body)
+    if j < 0 or model.jnt_type[j] != "hinge":
+        raise ValueError(
+            f"{where}: spool {gname!r}: the last joint of its body {model.body_names[body]!r} "
+            "must be a hinge (the drum's)"
+        )
+    Rg = _quat_mat(np.asarray(model.wrap_quat[g], np.float64))
+    axis = np.asarray(model.jnt_axis[j], np.float64)
+    if np.linalg.norm(np.cross(axis, Rg[:, 2])) > 1e-6:
+        raise ValueError(
+            f"{where}: spool {gname!r}: the hinge {model.jnt_names[j]!r} is not parallel to "
+            "the cylinder's axis"
+        )
+    a = int(prev.index)
+    if model.site_body[a] != body:
+        raise ValueError(
+            f"{where}: spool {gname!r}: the anchor {model.site_names[a]!r} must be on the "
+            f"drum's body {model.body_names[body]!r}"
+        )
+    rel = Rg.T @ (
+        np.asarray(model.site_pos[a], np.float64) - np.asarray(model.wrap_pos[g], np.float64)
+    )
+    if not np.hypot(rel[0], rel[1]) > 0:
+        raise ValueError(
+            f"{where}: spool {gname!r}: the anchor {model.site_names[a]!r} lies on the "
+            "cylinder's axis"
+        )
+    f = int(nxt.index)
+    if _moves_with(model, model.site_body[f], body):
+        raise ValueError(
+            f"{where}: spool {gname!r}: the fairlead {model.site_names[f]!r} is on body "
+            f"{model.body_names[model.site_body[f]]!r}, which the drum's hinge moves"
+        )
+
+
+def _spool_angle(model: Model, x) -> jax.Array:
+    """The validated (nspool,) winding angles of the spools at qpos0 (finite)."""
+    n = len(model.spool_segments)
+    try:
+        a = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"spool_angle: expected {n} floats, got {x!r}") from e
+    if a.size != n:
+        raise ValueError(f"spool_angle: expected {n} angles (one per spool), got {a.size}")
+    for sp in model.spool_segments:
+        if not np.isfinite(a[sp.spool]):
+            raise ValueError(
+                f"spool_angle[{sp.spool}] ({model.tendon_label(sp.tendon)}, spool "
+                f"{model.wrap_names[sp.surface]!r}): non-finite value {float(a[sp.spool])}"
+            )
+    return jnp.asarray(a)
+
+
 def _plan(model: Model):
     """Static segment plan of all tendons, following MuJoCo's mj_tendon traversal."""
     straight: list[StraightSegment] = []
     wraps: list[WrapSegment] = []
+    spools: list[SpoolSegment] = []
     for t, path in enumerate(model.tendons):
         if path and path[0].kind == "joint":  # a fixed tendon: no segments
             continue
@@ -657,10 +788,17 @@ def _plan(model: Model):
                     WrapSegment(t, e0.index, e1.index, path[j + 2].index, e1.sidesite, pulley)
                 )
                 j += 2
+            elif e1.kind == "spool":
+                g = int(e1.index)
+                joint = _drum_joint(model, model.wrap_body[g])
+                spools.append(
+                    SpoolSegment(t, e0.index, g, path[j + 2].index, joint, len(spools), pulley)
+                )
+                j += 2
             else:
                 straight.append(StraightSegment(t, e0.index, e1.index, pulley))
                 j += 1
-    return tuple(straight), tuple(wraps)
+    return tuple(straight), tuple(wraps), tuple(spools)
 
 
 def _capstan(model: Model, x) -> jax.Array:
@@ -678,10 +816,11 @@ def _capstan(model: Model, x) -> jax.Array:
             where = f"path_capstan[{k + j}] ({model.tendon_label(t)}, element {j + 1})"
             if v < 0:
                 raise ValueError(f"{where} = {v}: expected >= 0")
-            if v and (e.kind in ("pulley", "joint") or j in (0, len(path) - 1) or has_pulley):
+            bad = e.kind in ("pulley", "joint", "spool") or j in (0, len(path) - 1)
+            if v and (bad or has_pulley):
                 raise ValueError(
                     f"{where} = {v}: MuJoCo allows capstan friction only on the interior sites "
-                    "and wrap surfaces of a spatial tendon without pulleys"
+                    "and wrap surfaces (not spools) of a spatial tendon without pulleys"
                 )
         k += len(path)
     return c

@@ -1,7 +1,8 @@
 """load_mjcf on hand-built models with known answers (issue "every real model loads"): mocap
 bodies, sidesites on another body than their wrap geom (MuJoCo's arm26 layout), a tendon that
-starts with a pulley, capstan coefficients as data, and the refusals by name (spool wraps,
-wrapping chains, other wrap geoms, a sidesite on another body inside its surface at qpos0).
+starts with a pulley, capstan coefficients as data, a spool followed by a site, and the
+refusals by name (a spool followed by idlers, wrapping chains, other wrap geoms, a sidesite on
+another body inside its surface at qpos0).
 
 Each model is compared with MuJoCo (mj_kinematics + mj_comPos + mj_tendon) at random poses in
 one `tendon_kinematics_batch` call (one compile per model)."""
@@ -281,14 +282,34 @@ SPOOL_XML = """
 """
 
 
-def test_spool_wraps_are_refused_by_name(tmp_path):
+def test_a_spool_followed_by_a_site_loads(tmp_path):
     p = tmp_path / "winch.xml"
     p.write_text(SPOOL_XML)
+    model = wj.load_mjcf(p)  # tests/test_spool.py: its kinematics against MuJoCo's
+    assert [e.kind for e in model.tendons[0]] == ["site", "spool", "site"]
+    m = mujoco.MjModel.from_xml_path(str(p))
+    assert float(model.spool_angle[0]) == float(m.wrap_prm[1])
+
+
+def test_a_spool_followed_by_idlers_is_refused_by_name(tmp_path):
+    p = tmp_path / "winch_idler.xml"
+    p.write_text(
+        SPOOL_XML.replace(
+            '<site name="fairlead" pos="0.3 0 0.5"/>',
+            '<site name="fairlead" pos="0.3 0 0.5"/><geom name="idler" type="cylinder" '
+            'size=".02 .03" zaxis="0 1 0" pos=".2 0 .2"/><site name="side" pos=".2 0 .25"/>',
+        ).replace(
+            '<site site="fairlead"/>',
+            '<geom geom="idler" sidesite="side"/><site site="fairlead"/>',
+        )
+    )
     with pytest.raises(ValueError) as e:
         wj.load_mjcf(p)
     msg = str(e.value)
-    assert msg.startswith(f"{p}: tendon 1 ('cable'), path element 2: spool wrap: geom 1 ('drum')")
-    assert "remove `turns`" in msg and "fixed tendon" in msg
+    assert msg.startswith(
+        f"{p}: tendon 1 ('cable'), path element 2: spool with idlers: geom 2 ('drum')"
+    )
+    assert "geom 1 ('idler')" in msg and "fairlead site directly after the spool" in msg
 
 
 def test_wrapping_chains_are_refused_by_name():

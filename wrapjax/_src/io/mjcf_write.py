@@ -1,15 +1,16 @@
 """`save_mjcf`: write a `Model` as MuJoCo MJCF (issue 9, item 4).
 
-The file holds what the `Model` holds: the body tree (``pos``, ``quat``), the joints (type,
-anchor ``pos``, ``axis``, ``ref`` = qpos0 of hinges and slides, ``range`` where limited), the
-sites (``pos``, ``quat``), the wrap surfaces as cylinder / sphere geoms (``size``, ``pos``,
-``quat``; no contacts) and the tendons (spatial: sites, wrap geoms with their sidesites, pulleys
-with their divisors, nonzero `Model.path_capstan` as ``capstan``; fixed: ``<fixed>`` with each
-joint's ``coef``), in the model's order, with ``<compiler angle="radian"/>``; mocap bodies
+The file holds what the `Model` holds: the body tree (``pos``, ``quat``), the joints (type, anchor
+``pos``, ``axis``, ``ref`` = qpos0 of hinges and slides, ``range`` where limited), the sites
+(``pos``, ``quat``), the wrap surfaces as cylinder / sphere geoms (``size``, ``pos``, ``quat``; no
+contacts) and the tendons (spatial: sites, wrap geoms with their sidesites, spools with ``turns`` =
+`Model.spool_angle` / 2 pi (MuJoCo compiles it back to the same winding angle), pulleys with their
+divisors, nonzero `Model.path_capstan` as ``capstan``; fixed: ``<fixed>`` with each joint's
+``coef``), in the model's order, with ``<compiler angle="radian"/>``; mocap bodies
 (`Model.body_mocap`) with ``mocap="true"`` at their ``pos`` / ``quat`` (MuJoCo's default mocap
 pose). MuJoCo compiles it to the same kinematics and the same ten_length / ten_J as the `Model`
-where MuJoCo's memoryless wrap is the carried one (tests/test_save_mjcf.py), so a wrapjax model
-can be simulated and viewed in MuJoCo.
+where MuJoCo's memoryless wrap is the carried one (tests/test_save_mjcf.py), so a wrapjax model can
+be simulated and viewed in MuJoCo.
 
 What a `Model` does not hold is written as nominal values, documented here: every body other
 than the world gets an ``<inertial>`` of mass `NOMINAL_MASS` and diagonal inertia
@@ -87,7 +88,7 @@ def _concrete(model: Model) -> dict[str, np.ndarray]:
     arrays = {}
     for k in (
         "body_pos body_quat jnt_axis jnt_pos jnt_range qpos0 site_pos site_quat wrap_pos "
-        "wrap_quat wrap_radius pulley_divisor path_capstan fixed_coef"
+        "wrap_quat wrap_radius pulley_divisor path_capstan fixed_coef spool_angle"
     ).split():
         v = getattr(model, k)
         if isinstance(v, jax.core.Tracer):
@@ -268,6 +269,7 @@ def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:
         width = _num(0.003 * scale)
         adr = 0
         fixed = iter(model.fixed_elements)  # the joint elements, in path order
+        spools = iter(model.spool_segments)  # the spools, in path order
         for t, path in enumerate(model.tendons):
             cap = arr["path_capstan"][adr : adr + len(path)]
             adr += len(path)
@@ -287,6 +289,9 @@ def mjcf_xml(model: Model, *, name: str = "wrapjax") -> str:
                 elif e.kind == "wrap":
                     side = f" sidesite={quoteattr(site_n[e.sidesite])}" if e.sidesite >= 0 else ""
                     out.append(f"      <geom geom={quoteattr(wrap_n[e.index])}{side}{mu}/>")
+                elif e.kind == "spool":
+                    turns = _num(arr["spool_angle"][next(spools).spool] / (2.0 * np.pi))
+                    out.append(f'      <geom geom={quoteattr(wrap_n[e.index])} turns="{turns}"/>')
                 else:
                     d = _num(arr["pulley_divisor"][e.index])
                     out.append(f'      <pulley divisor="{d}"/>')

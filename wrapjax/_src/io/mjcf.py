@@ -7,10 +7,12 @@ whose paths hold sites, sphere and cylinder geoms (optionally with a sidesite; o
 body and inside the surface it selects MuJoCo's inside wrapping, `Model.wrap_inside`,
 kernels/inside.py; on another body it is read at each pose in the geom frame, as MuJoCo does,
 and must be outside the surface at qpos0) and pulleys (a path may start with one), and fixed
-tendons (joint elements with their coefficients, `Model.fixed_coef`). MuJoCo's capstan
-friction coefficients (``wrap_capstan``) are kept as data (`Model.path_capstan`). Anything else
-that changes tendon kinematics (spool wraps, wrapping chains, other wrap geoms, a sidesite on
-another body inside the surface at qpos0) is refused with a ValueError naming the file, the
+tendons (joint elements with their coefficients, `Model.fixed_coef`), and MuJoCo 4.2's spools
+followed by a site (anchor site, spool, fairlead site: a "spool" element, its winding angle at
+qpos0 ``wrap_prm`` in `Model.spool_angle`). MuJoCo's capstan friction coefficients
+(``wrap_capstan``) are kept as data (`Model.path_capstan`). Anything else that changes tendon
+kinematics (a spool followed by idlers, wrapping chains, other wrap geoms, a sidesite on another
+body inside the surface at qpos0) is refused with a ValueError naming the file, the
 tendon (1-based, and its name), the path element (1-based), its kind and geom / site / joint,
 the reason and what to do instead; the message counts the model's other refused path elements
 by kind and names their tendons.
@@ -88,8 +90,8 @@ def load_mjcf(source: Any) -> Model:
 
     Raises:
         ValueError: naming the file and the tendon (name or 1-based index), the path element
-            (1-based), its kind and what to do instead, for what is not supported (spool wraps,
-            wrapping chains, other wrap geoms, a sidesite on another body inside its surface at
+            (1-based), its kind and what to do instead, for what is not supported (a spool
+            followed by idlers, wrapping chains, other wrap geoms, a sidesite on another body inside its surface at
             qpos0), or the joint of an unknown joint type.
     """
     import mujoco

@@ -91,8 +91,8 @@ def load_mjcf(source: Any) -> Model:
     Raises:
         ValueError: naming the file and the tendon (name or 1-based index), the path element
             (1-based), its kind and what to do instead, for what is not supported (a spool
-            followed by idlers, wrapping chains, other wrap geoms, a sidesite on another body inside its surface at
-            qpos0), or the joint of an unknown joint type.
+            followed by idlers, wrapping chains, other wrap geoms, a sidesite on another body
+            inside its surface at qpos0), or the joint of an unknown joint type.
     """
     import mujoco
 

@@ -142,9 +142,10 @@ def test_loads_fixed_tendons_in_mujoco_order_with_coefficient_leaves(fixed_only,
     # The coefficients are one pytree leaf; the structure is static.
     leaves = jax.tree_util.tree_leaves(model)
     assert any(x is model.fixed_coef for x in leaves)
-    # A model without fixed tendons: one more leaf than before, empty.
+    # A model without fixed tendons: the leaf is there, empty (as `spool_angle` without spools).
     sp = wj.load_mjcf(MIXED_XML.split("<tendon>")[0] + "</mujoco>")
-    assert sp.fixed_coef.shape == (0,) and len(jax.tree_util.tree_leaves(sp)) == 13
+    assert sp.fixed_coef.shape == (0,) and sp.spool_angle.shape == (0,)
+    assert len(jax.tree_util.tree_leaves(sp)) == 15
 
 
 def test_fixed_only_lengths_and_jacobian_equal_mujoco_and_the_formula(fixed_only):

@@ -1,7 +1,7 @@
 """Tendon lengths plus moment arms of myo-sim models over random poses (issue 9, item 6).
 
     python benchmarks/bench_tendons.py [--smoke] [--poses N] [--rounds R] [--models elbow,finger]
-                                       [--mjx-python PYTHON] [--out DIR]
+                                       [--cases wrapjax_f64,...] [--mjx-python PYTHON] [--out DIR]
 
 Every case computes, at each of N random poses (1-dof joints uniform in their ranges), every
 tendon's length and its Jacobian dL/dqvel (the moment arms are its negative), on MuJoCo's
@@ -10,8 +10,9 @@ memoryless path (independent poses: no history):
 * wrapjax_f32 / wrapjax_f64: jit(`tendon_kinematics_batch`: the memoryless state, the lengths
   and the closed-form Jacobian in one pass, evaluated chunk by chunk with the batch axis last)
   over the N poses, the model's arrays in float32 / float64;
-* wrapjax_f32_sparse: the same with `sparse_jacobian=True`: ten_J as its entries that can be
-  nonzero, (N, nnz) (`tendon_jacobian_entries`), as MuJoCo's own sparse ten_J;
+* wrapjax_f32_sparse / wrapjax_f64_sparse: the same with `sparse_jacobian=True`: ten_J as its
+  entries that can be nonzero, (N, nnz) (`tendon_jacobian_entries`), as MuJoCo's own sparse
+  ten_J;
 * wrapjax_f32_sparse_reused: the same, each call writing into the previous call's outputs
   (`out=`, donated: no fresh memory, as a loop over batches would run);
 * wrapjax_f32_vmap: jit(vmap(`tendon_kinematics`)), the single-configuration function vmapped
@@ -26,6 +27,16 @@ memoryless path (independent poses: no history):
 * mjx: jit(vmap(mjx kinematics + com_pos + tendon)) (float32, MJX's default), in a worker
   process of `--mjx-python` (an interpreter with `mujoco-mjx` installed; default: this one if
   `from mujoco import mjx` works), driven round by round over a pipe.
+
+Models: elbow, finger (myo-sim legacy files), legs (myolegs, 80 tendons, nv = 28, assembled
+from myo-sim's fragments), arm (myosuite's myoarm.xml, 67 tendons, nv = 38, its asset paths
+resolved as myosuite does: tests/corpus_models.py). `--cases` keeps only the named cases
+(comma list of the case names above; the ratios need their cases: `wrapjax_f64_sparse,
+wrapjax_f64,wrapjax_f32,mujoco_batch_2t` gives the float64 ratios and the float32 check; the
+MuJoCo loop with one thread is always run, as the reference of the agreement). The per-entry
+ratio `wrapjax_f64_dense_vs_sparse_per_entry` is the dense case's time per entry written
+(N * ntendon * nv) over the sparse case's (N * nnz): at most 1 when the dense layout is no
+slower per entry.
 
 Rounds are interleaved (wrapjax_f32, MuJoCo, wrapjax_f64, MJX, wrapjax_f32, ...) and each
 case's best round is reported; compile time (lower + compile) apart. Peak memory is the peak
@@ -56,12 +67,20 @@ TARGETS = {"vs_mujoco_2t": 3.0, "vs_mjx": 10.0}
 # myolegs (80 tendons, 28 dofs) is assembled from myo-sim's include fragments (no stand-alone
 # file).
 ASSEMBLED = {"legs": ("myolegs_assets.xml", "myolegs_chain.xml", "myolegs_tendon.xml")}
+# myoarm (67 tendons, 38 dofs): myosuite's file, whose `../myo_sim/...` includes myosuite
+# rewrites at run time (its resolver, applied as tests/corpus_models.py does).
+MYOSUITE = {"arm": ("envs", "myo", "assets", "arm", "myoarm.xml")}
 
 
 def myo_path(name: str, tmp: Path | None = None) -> Path:
     import myo_sim
 
     root = Path(myo_sim.__file__).resolve().parent / "models"
+    if name in MYOSUITE:
+        sys.path.insert(0, str(HERE.parent / "tests"))
+        from corpus_models import _myosuite_resolver, package_dir
+
+        return Path(_myosuite_resolver()(package_dir("myosuite") / Path(*MYOSUITE[name])))
     if name not in ASSEMBLED:
         return root / Path(*MODELS[name])
     assets, chain, tendon = (root / "leg" / "assets" / f for f in ASSEMBLED[name])
@@ -335,7 +354,7 @@ class BatchPeer:
         return self.out
 
 
-def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path) -> dict:
+def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path, only=None) -> dict:
     import jax
     import jax.numpy as jnp
     import mujoco
@@ -346,12 +365,19 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     cases: dict[str, object] = {}
     compile_s: dict[str, float] = {}
     state_s = state_compile_s(path)
+
+    def wanted(k):
+        return only is None or k in only or k == "mujoco_loop_1t"
+
     for dt, key, vmap, sparse, reuse in (
             (jnp.float32, "wrapjax_f32", False, False, False),
             (jnp.float64, "wrapjax_f64", False, False, False),
             (jnp.float32, "wrapjax_f32_sparse", False, True, False),
+            (jnp.float64, "wrapjax_f64_sparse", False, True, False),
             (jnp.float32, "wrapjax_f32_sparse_reused", False, True, True),
             (jnp.float32, "wrapjax_f32_vmap", True, False, False)):  # fmt: skip
+        if not wanted(key):
+            continue
         fn, args, tc = wrapjax_case(path, Q, dt, vmap, sparse, reuse)
         cases[key] = lambda fn=fn, args=args: jax.block_until_ready(fn(*args))
         compile_s[key] = tc
@@ -362,8 +388,11 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
         "mujoco_loop_1t": LoopPeer(m, Q, 1),
         "mujoco_loop_2t": LoopPeer(m, Q, 2),
     }
+    peers = {k: v for k, v in peers.items() if wanted(k)}
     mjx_client, skipped = None, {}
-    if mjx_py is not None:
+    if not wanted("mjx"):
+        skipped["mjx"] = "not in --cases"
+    elif mjx_py is not None:
         try:
             mjx_client = MjxClient(mjx_py, path, Q, tmp)
             compile_s["mjx"] = mjx_client.info["compile_s"]
@@ -371,10 +400,13 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
             skipped["mjx"] = f"{type(exc).__name__}: {exc}"
     else:
         skipped["mjx"] = mjx_why
-    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64", "mjx", "wrapjax_f32_sparse",
+    order = ["wrapjax_f32", "mujoco_batch_2t", "wrapjax_f64_sparse", "wrapjax_f64", "mjx",
+             "wrapjax_f32_sparse",
              "wrapjax_f32_sparse_reused", "mujoco_batch_2t_into", "wrapjax_f32_vmap",
              "mujoco_loop_2t", "mujoco_batch_1t", "mujoco_loop_1t"]  # fmt: skip
-    order = list(dict.fromkeys(k for k in order if k in cases or k in peers or k == "mjx"))
+    order = list(
+        dict.fromkeys(k for k in order if k in cases or k in peers or mjx_client and k == "mjx")
+    )
     times: dict[str, list[float]] = {k: [] for k in order}
     peak: dict[str, int] = {k: 0 for k in order}
     outs = {}
@@ -400,17 +432,17 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
     from wrapjax.cli.tendons import load_model
 
     entries = wj.tendon_jacobian_entries(load_model(path))
-    for k in ("wrapjax_f32", "wrapjax_f64", "wrapjax_f32_sparse", "wrapjax_f32_sparse_reused",
-              "wrapjax_f32_vmap"):  # fmt: skip
+    for k in cases:
         L, J = (np.asarray(v, np.float64) for v in outs[k])
-        if k.startswith("wrapjax_f32_sparse"):
+        if "_sparse" in k:
             J = np.asarray(entries.dense(J))
         agree[k] = {"max_abs_length": float(np.abs(L - L_mj).max()),
                     "max_abs_jacobian": float(np.abs(J - J_mj).max())}  # fmt: skip
-    Lb, Jb = outs["mujoco_batch_2t"]
-    Jb = _dense_ten_J(m, Jb)
-    agree["mujoco_batch_2t"] = {"max_abs_length": float(np.abs(Lb - L_mj).max()),
-                                "max_abs_jacobian": float(np.abs(Jb - J_mj).max())}  # fmt: skip
+    if "mujoco_batch_2t" in outs:
+        Lb, Jb = outs["mujoco_batch_2t"]
+        Jb = _dense_ten_J(m, Jb)
+        agree["mujoco_batch_2t"] = {"max_abs_length": float(np.abs(Lb - L_mj).max()),
+                                    "max_abs_jacobian": float(np.abs(Jb - J_mj).max())}  # fmt: skip
     if mjx_client is not None:
         agree["mjx"] = {"max_abs_length": float(np.abs(L_mjx - L_mj).max()),
                         "max_abs_jacobian": float(np.abs(J_mjx - J_mj).max())}  # fmt: skip
@@ -426,33 +458,39 @@ def bench_model(name: str, n: int, rounds: int, mjx_py, mjx_why, rss, tmp: Path)
                      "rounds_s": times[k], "poses_per_s": n / best,
                      "tendon_poses_per_s": n * m.ntendon / best,
                      "compile_s": compile_s.get(k), "peak_mem_mb": mem_mb})  # fmt: skip
+    nnz = int(m.ten_J_rownnz.sum())
+    for r in rows:  # ns per ten_J entry written (dense: ntendon * nv a pose, sparse: nnz)
+        per = nnz if "_sparse" in r["name"] or r["name"].startswith("mujoco") else m.ntendon * m.nv
+        r["ns_per_entry"] = 1e9 * r["best_s"] / (n * max(per, 1))
     by = {r["name"]: r for r in rows}
-    f32 = by["wrapjax_f32"]["poses_per_s"]
-    ratios = {
-        "wrapjax_f32_vs_mujoco_batch_2t": f32 / by["mujoco_batch_2t"]["poses_per_s"],
-        "wrapjax_f32_vs_mujoco_loop_2t": f32 / by["mujoco_loop_2t"]["poses_per_s"],
-        "wrapjax_f32_vs_best_mujoco_2t": f32 / max(by[k]["poses_per_s"] for k in
-                                                   ("mujoco_batch_2t", "mujoco_loop_2t")),
-        "wrapjax_f64_vs_best_mujoco_2t": by["wrapjax_f64"]["poses_per_s"]
-        / max(by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")),
-    }  # fmt: skip
-    ratios["wrapjax_f32_sparse_vs_best_mujoco_2t"] = by["wrapjax_f32_sparse"]["poses_per_s"] / max(
-        by[k]["poses_per_s"] for k in ("mujoco_batch_2t", "mujoco_loop_2t")
-    )
-    ratios["wrapjax_f32_sparse_reused_vs_mujoco_batch_2t_into"] = (
-        by["wrapjax_f32_sparse_reused"]["poses_per_s"] / by["mujoco_batch_2t_into"]["poses_per_s"]
-    )
-    ratios["wrapjax_f32_vmap_vs_mujoco_batch_2t"] = (
-        by["wrapjax_f32_vmap"]["poses_per_s"] / by["mujoco_batch_2t"]["poses_per_s"]
-    )
-    if "mjx" in by:
-        ratios["wrapjax_f32_vs_mjx"] = f32 / by["mjx"]["poses_per_s"]
-        ratios["wrapjax_f64_vs_mjx"] = by["wrapjax_f64"]["poses_per_s"] / by["mjx"]["poses_per_s"]
-        ratios["wrapjax_f32_sparse_vs_mjx"] = (
-            by["wrapjax_f32_sparse"]["poses_per_s"] / by["mjx"]["poses_per_s"]
+    ratios = {}
+
+    def ratio(key, a, b):
+        bs = [k for k in (b if isinstance(b, tuple) else (b,)) if k in by]
+        if a in by and bs:
+            ratios[key] = by[a]["poses_per_s"] / max(by[k]["poses_per_s"] for k in bs)
+
+    best2 = ("mujoco_batch_2t", "mujoco_loop_2t")
+    ratio("wrapjax_f64_sparse_vs_mujoco_batch_2t", "wrapjax_f64_sparse", "mujoco_batch_2t")
+    ratio("wrapjax_f64_vs_mujoco_batch_2t", "wrapjax_f64", "mujoco_batch_2t")
+    if "wrapjax_f64" in by and "wrapjax_f64_sparse" in by:
+        ratios["wrapjax_f64_dense_vs_sparse_per_entry"] = (
+            by["wrapjax_f64"]["ns_per_entry"] / by["wrapjax_f64_sparse"]["ns_per_entry"]
         )
+    ratio("wrapjax_f32_vs_mujoco_batch_2t", "wrapjax_f32", "mujoco_batch_2t")
+    ratio("wrapjax_f32_vs_mujoco_loop_2t", "wrapjax_f32", "mujoco_loop_2t")
+    ratio("wrapjax_f32_vs_best_mujoco_2t", "wrapjax_f32", best2)
+    ratio("wrapjax_f64_vs_best_mujoco_2t", "wrapjax_f64", best2)
+    ratio("wrapjax_f32_sparse_vs_best_mujoco_2t", "wrapjax_f32_sparse", best2)
+    ratio("wrapjax_f32_sparse_reused_vs_mujoco_batch_2t_into", "wrapjax_f32_sparse_reused",
+          "mujoco_batch_2t_into")  # fmt: skip
+    ratio("wrapjax_f32_vmap_vs_mujoco_batch_2t", "wrapjax_f32_vmap", "mujoco_batch_2t")
+    ratio("wrapjax_f32_vs_mjx", "wrapjax_f32", "mjx")
+    ratio("wrapjax_f64_vs_mjx", "wrapjax_f64", "mjx")
+    ratio("wrapjax_f32_sparse_vs_mjx", "wrapjax_f32_sparse", "mjx")
     return {"model": name, "path": str(path), "poses": n, "ntendon": m.ntendon, "nv": m.nv,
-            "nq": m.nq, "nbody": m.nbody, "compile_tendon_state_s": state_s, "rows": rows,
+            "nq": m.nq, "nbody": m.nbody, "nnz": nnz, "compile_tendon_state_s": state_s,
+            "rows": rows,
             "ratios": ratios, "agreement": agree,
             "skipped": skipped, "mjx_mujoco": (mjx_client.info.get("mujoco")
                                                if mjx_client is not None else None)}  # fmt: skip
@@ -473,17 +511,19 @@ def write_markdown(path: Path, doc: dict) -> None:
     ]
     for r in doc["models"]:
         lines += [
-            f"## {r['model']} ({r['ntendon']} tendons, nv = {r['nv']}, {r['nbody']} bodies), "
-            f"{r['poses']} poses",
+            f"## {r['model']} ({r['ntendon']} tendons, nv = {r['nv']}, {r['nbody']} bodies, "
+            f"nnz = {r.get('nnz')}), {r['poses']} poses",
             "",
-            "| case | best (ms) | median (ms) | poses/s | compile (s) | peak memory (MB) |",
-            "| --- | ---: | ---: | ---: | ---: | ---: |",
+            "| case | best (ms) | median (ms) | poses/s | us/pose | ns/entry | compile (s) "
+            "| peak memory (MB) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for x in r["rows"]:
             c = "" if x["compile_s"] is None else f"{x['compile_s']:.2f}"
             lines.append(
                 f"| {x['name']} | {1e3 * x['best_s']:.1f} | {1e3 * x['median_s']:.1f} | "
-                f"{x['poses_per_s']:.3g} | {c} | {x['peak_mem_mb']:.0f} |"
+                f"{x['poses_per_s']:.3g} | {1e6 / x['poses_per_s']:.2f} | "
+                f"{x['ns_per_entry']:.2f} | {c} | {x['peak_mem_mb']:.0f} |"
             )
         lines += ["", f"jit(tendon_state) compile (float64, one configuration): "
                   f"{r['compile_tendon_state_s']:.2f} s"]  # fmt: skip
@@ -495,6 +535,8 @@ def write_markdown(path: Path, doc: dict) -> None:
         if r["skipped"]:
             lines += [""] + [f"- skipped {k}: {v}" for k, v in r["skipped"].items()]
         lines.append("")
+    lines.append("Float64 target (issue 25): wrapjax_f64_sparse >= 2x mujoco_batch_2t on legs and "
+                 "arm, wrapjax_f64_dense_vs_sparse_per_entry <= 1.")  # fmt: skip
     lines.append(f"Targets: wrapjax f32 >= {TARGETS['vs_mujoco_2t']}x MuJoCo C with 2 threads, "
                  f">= {TARGETS['vs_mjx']}x MJX.")  # fmt: skip
     path.write_text("\n".join(lines) + "\n")
@@ -505,8 +547,12 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="1000 poses, 2 rounds, elbow only")
     ap.add_argument("--poses", type=int, default=None, help="random poses (default 100000)")
     ap.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 7)")
-    ap.add_argument("--models", default=None,
-                    help="comma list of elbow, finger, legs (default elbow,finger)")  # fmt: skip
+    ap.add_argument(
+        "--models",
+        default=None,
+        help="comma list of elbow, finger, legs, arm (default elbow,finger)",
+    )
+    ap.add_argument("--cases", default=None, help="comma list of the cases to run (default all)")
     ap.add_argument("--mjx-python", default=None, help="interpreter with mujoco-mjx installed")
     ap.add_argument("--out", default=None, help="output folder (default benchmarks/results)")
     ap.add_argument("--mjx-worker", nargs=3, help=argparse.SUPPRESS)
@@ -544,16 +590,22 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in models:
             t0 = time.perf_counter()
-            r = bench_model(name, n, rounds, mjx_py, mjx_why, rss, Path(tmp))
+            only = None if args.cases is None else set(args.cases.split(","))
+            r = bench_model(name, n, rounds, mjx_py, mjx_why, rss, Path(tmp), only)
             doc["models"].append(r)
             print(f"[bench_tendons] {name}: {n} poses ({time.perf_counter() - t0:.1f} s), "
                   f"jit(tendon_state) compile {r['compile_tendon_state_s']:.2f} s")  # fmt: skip
             for x in r["rows"]:
                 c = x["compile_s"] or 0.0
-                print(f"  {x['name']:16s} {1e3 * x['best_s']:9.2f} ms  {x['poses_per_s']:11.4g} "
-                      f"poses/s  compile {c:.2f} s  {x['peak_mem_mb']:.0f} MB")  # fmt: skip
+                print(f"  {x['name']:18s} {1e3 * x['best_s']:9.2f} ms  {x['poses_per_s']:11.4g} "
+                      f"poses/s  {1e6 / x['poses_per_s']:7.2f} us/pose  "
+                      f"{x['ns_per_entry']:6.2f} ns/entry  compile {c:.2f} s  "
+                      f"{x['peak_mem_mb']:.0f} MB")  # fmt: skip
             for k, v in r["ratios"].items():
                 print(f"  {k}: {v:.2f}")
+            for k, v in r["agreement"].items():
+                print(f"  agreement {k}: length {v['max_abs_length']:.2e}, "
+                      f"ten_J {v['max_abs_jacobian']:.2e}")  # fmt: skip
     doc["loadavg_end"] = os.getloadavg()
     rss.close()
     (out / "tendons.json").write_text(json.dumps(doc, indent=1, default=str))

@@ -120,14 +120,29 @@ def _residual_dphi(phi, A, B):
 
 
 def _newton(A, B, G, tol):
-    """MuJoCo's Newton iteration on phi (gradient-free values): (phi, converged)."""
+    """MuJoCo's Newton iteration on phi (gradient-free values): (phi, converged).
+
+    At most `INSIDE_NEWTON_MAXITER` masked steps, stopping as soon as no element is still
+    iterating (every one converged or failed: a further step changes nothing, so the result is
+    that of all the steps, bit for bit). Over a batch the loop runs the most steps any element
+    needs (a few: 5 on myoarm's 15 inside segments over 2 x 10^4 poses). A/B on myoarm, float64
+    sparse `tendon_kinematics_batch`, 2 x 10^4 poses, 2-core AMD EPYC: 60.4 -> 38.1 us of CPU
+    time a pose (all 20 steps always run -> this)."""
     dtype = A.dtype
     phi = jnp.full(A.shape, 0.5 * math.pi, dtype)
     f = _residual(phi, A, B, G)
     fail = f > 0  # the initial point is on the other side
     done = jnp.zeros(A.shape, bool)
 
-    def step(_, carry):
+    def cond(carry):
+        i, _, _, done, fail = carry
+        return (i < INSIDE_NEWTON_MAXITER) & jnp.any(~done & ~fail)
+
+    def body(carry):
+        i, *rest = carry
+        return (i + 1, *step(rest))
+
+    def step(carry):
         phi, f, done, fail = carry
         active = ~done & ~fail
         conv = jnp.abs(f) <= tol
@@ -145,7 +160,7 @@ def _newton(A, B, G, tol):
         fail = fail | (upd & (f_new > tol))
         return phi, f, done, fail
 
-    phi, f, done, fail = jax.lax.fori_loop(0, INSIDE_NEWTON_MAXITER, step, (phi, f, done, fail))
+    _, phi, f, done, fail = jax.lax.while_loop(cond, body, (0, phi, f, done, fail))
     return phi, done & ~fail
 
 

@@ -164,6 +164,63 @@ def acos(c: jax.Array) -> jax.Array:
     return 2.0 * atan2(jnp.sqrt(1.0 - c), jnp.sqrt(1.0 + c))
 
 
+# fdlibm's minimax polynomials of sin and cos on [-pi/4, pi/4] (k_sin.c, k_cos.c) and its
+# two-part pi/2 (e_rem_pio2.c: pio2_1 has 33 bits, so n * pio2_1 is exact for |n| < 2^20).
+_SIN_S = (
+    -1.66666666666666324348e-01,
+    8.33333333332248946124e-03,
+    -1.98412698298579493134e-04,
+    2.75573137070700676789e-06,
+    -2.50507602534068634195e-08,
+    1.58969099521155010221e-10,
+)
+_COS_C = (
+    4.16666666666666019037e-02,
+    -1.38888888888741095749e-03,
+    2.48015872894767294178e-05,
+    -2.75573143513906633035e-07,
+    2.08757232129817482790e-09,
+    -1.13596475577881948265e-11,
+)
+_PIO2_1 = 1.57079632673412561417e00
+_PIO2_1T = 6.07710050650619224932e-11
+_INVPIO2 = 6.36619772367581382433e-01
+
+
+def _poly(z, coefs):
+    p = coefs[-1]
+    for c in coefs[-2::-1]:
+        p = p * z + c
+    return p
+
+
+def sincos64(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(sin x, cos x) of float64 x in arithmetic (fdlibm's kernels after a two-part reduction
+    by pi/2), vectorised: XLA:CPU's float64 sin and cos are scalar library calls (~20 ns an
+    element on a 2-core AMD EPYC, this ~2 ns). Within ~1 unit in the last place for |x| up to
+    ~1e5 (the reduction is exact there to ~1e-21 absolute). For gradient-free values only (no
+    custom derivative: its autodiff derivative is that of the polynomials)."""
+    x = jnp.asarray(x, jnp.float64)
+    n = jnp.round(x * _INVPIO2)
+    y = (x - n * _PIO2_1) - n * _PIO2_1T
+    z = y * y
+    s = y + y * z * _poly(z, _SIN_S)
+    hz = 0.5 * z
+    w = 1.0 - hz
+    c = w + (((1.0 - w) - hz) + z * z * _poly(z, _COS_C))
+    q = n.astype(jnp.int32) & 3
+    sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
+    cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
+    return sin, cos
+
+
+def asin64(x: jax.Array) -> jax.Array:
+    """arcsin of float64 x in [-1, 1] as `atan2_fusible`(x, sqrt((1 - x)(1 + x))), vectorised
+    (XLA:CPU's float64 asin is a scalar library call); a few units in the last place. For
+    gradient-free values only (see `sincos64`)."""
+    return atan2_fusible(x, jnp.sqrt(jnp.maximum((1.0 - x) * (1.0 + x), 0.0)))
+
+
 @jax.custom_jvp
 def atan2_fusible(y: jax.Array, x: jax.Array) -> jax.Array:
     """`atan2` (same range, signs, accuracy class and closed-form derivative) written so that

@@ -68,7 +68,9 @@ from wrapjax._src.numerics import (
     INSIDE_NEWTON_MAXITER,
     INSIDE_NEWTON_TOL,
     INSIDE_NEWTON_TOL32,
+    asin64,
     safe_norm_components,
+    sincos64,
 )
 
 __all__ = [
@@ -119,6 +121,27 @@ def _residual_dphi(phi, A, B):
     return jnp.cos(phi) * (A / sa + B / sb) - 2.0
 
 
+def _fast_residual(A, B, G):
+    """(F(phi), dF/dphi)(phi) as `_residual`, `_residual_dphi`, with one sin and cos of phi:
+    float64 in arithmetic (`numerics.sincos64`, `numerics.asin64`: XLA:CPU's float64 sin, cos
+    and asin are scalar library calls, the Newton loop's cost), float32 by jnp's. For the
+    gradient-free Newton iterate only."""
+    if A.dtype != jnp.float64:
+        return lambda phi: _residual(phi, A, B, G), lambda phi: _residual_dphi(phi, A, B)
+
+    def f(phi):
+        z, _ = sincos64(phi)
+        return asin64(A * z) + asin64(B * z) - 2.0 * phi + G
+
+    def df(phi):
+        z, c = sincos64(phi)
+        sa = jnp.maximum(MJ_MINVAL, jnp.sqrt(jnp.maximum(1.0 - z * z * A * A, 0.0)))
+        sb = jnp.maximum(MJ_MINVAL, jnp.sqrt(jnp.maximum(1.0 - z * z * B * B, 0.0)))
+        return c * (A / sa + B / sb) - 2.0
+
+    return f, df
+
+
 def _newton(A, B, G, tol):
     """MuJoCo's Newton iteration on phi (gradient-free values): (phi, converged).
 
@@ -129,8 +152,9 @@ def _newton(A, B, G, tol):
     sparse `tendon_kinematics_batch`, 2 x 10^4 poses, 2-core AMD EPYC: 60.4 -> 38.1 us of CPU
     time a pose (all 20 steps always run -> this)."""
     dtype = A.dtype
+    residual, residual_dphi = _fast_residual(A, B, G)
     phi = jnp.full(A.shape, 0.5 * math.pi, dtype)
-    f = _residual(phi, A, B, G)
+    f = residual(phi)
     fail = f > 0  # the initial point is on the other side
     done = jnp.zeros(A.shape, bool)
 
@@ -148,14 +172,14 @@ def _newton(A, B, G, tol):
         conv = jnp.abs(f) <= tol
         done = done | (active & conv)
         move = active & ~conv
-        df = _residual_dphi(phi, A, B)
+        df = residual_dphi(phi)
         bad = df > -MJ_MINVAL
         phi1 = phi - f / jnp.where(bad, -1.0, df)
         bad = bad | (phi1 > phi)
         fail = fail | (move & bad)
         upd = move & ~bad
         phi = jnp.where(upd, phi1, phi)
-        f_new = _residual(phi, A, B, G)
+        f_new = residual(phi)
         f = jnp.where(upd, f_new, f)
         fail = fail | (upd & (f_new > tol))
         return phi, f, done, fail

@@ -86,8 +86,9 @@ def test_kinematics_in_one_pass_equals_the_separate_functions(evaluated):
     for q in Q[:5]:
         q = jnp.asarray(q)
         s = wj.tendon_state(model, q)
+        # tendon_state is one jitted program (fused differently): angles equal to rounding
         for a, b in zip(s, WrapSegmentState(*tendon_kinematics(model, q).state), strict=True):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-14, atol=1e-15)
         s = WrapSegmentState(*s)
         k = tendon_kinematics(model, q, s)
         np.testing.assert_allclose(k.lengths.length, tendon_lengths(model, q, s).length, rtol=1e-15)

@@ -84,6 +84,7 @@ def test_cli_pose_myo_elbow_csv_gives_back_the_joint_angles(elbow_lengths, capsy
     assert (d / "elbow_named_pose.png").is_file()
 
 
+@pytest.mark.slow
 def test_cli_pose_mjcf_json_numbered_header(elbow_lengths, capsys):
     model, Q, ro, named, numbered, d = elbow_lengths
     rc = main(["pose", ELBOW, str(numbered), "--json", "--no-plots", "--quiet"])

@@ -111,6 +111,7 @@ def changes_of(side, turns):
     return out
 
 
+@pytest.mark.slow
 def test_flip_model_json_matches_api_mujoco_and_counts(capsys, flip_file, tmp_path):
     code, out, err = run_cli(
         capsys, [str(flip_file), "--json", "--samples", str(N_FLIP), "--out-dir", str(tmp_path)]

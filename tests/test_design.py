@@ -46,6 +46,7 @@ def cone():
     return design.cone_target(45.0, count=25, lam0=PAPER_LAM0)
 
 
+@pytest.mark.slow
 def test_gradients_match_central_differences(cone):
     """Reverse-mode gradient of every objective vs central differences, at several designs."""
     rollout_objectives = [

@@ -102,6 +102,7 @@ def _cli_error(argv, capsys, match):
 # Item 2: the target's initial state is derived for the robot, for any number of cables.
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("m", [4, 6, 8])
 def test_cone_target_default_state_is_the_home_rule_for_any_cable_count(m):
     robot = rig(m)
@@ -225,6 +226,7 @@ def test_optimize_returns_the_best_iterate_by_the_measure():
     assert hist.start_measure == measure(robot)
 
 
+@pytest.mark.slow
 def test_large_learning_rate_keeps_the_best_design(tmp_path):
     """The issue's case: with a large learning rate the last iterate loses all wrench closure."""
     path, out = tmp_path / "rig4.toml", tmp_path / "rig4_opt.toml"
@@ -316,6 +318,7 @@ def test_library_defaults_of_a_user_robot():
     assert design.default_learning_rate(robot) == pytest.approx(0.005 * 0.15)
 
 
+@pytest.mark.slow
 def test_before_is_the_robot_as_given(tmp_path):
     """A start outside the box: 'before' is measured on it, not on its projection."""
     robot = rig(4)

@@ -96,11 +96,13 @@ def _robot_calls(theta):
     }
 
 
+SLOW_CALLS = ("tendon_track", "identify_tendon_state", "analyse_tendons")  # full tier
 TENDON_CALLS = [
     "tendon_rollout", "tendon_rollout_max_step", "tendon_kinematics_batch",
     "tendon_kinematics_batch_sparse", "tendon_state", "tendon_step_certificate",
     "tendon_step_bound", "body_poses", "tendon_pose_from_lengths",
-    "tendon_pose_from_lengths_held", "tendon_track", "identify_tendon_state", "analyse_tendons",
+    "tendon_pose_from_lengths_held",
+    *(pytest.param(n, marks=pytest.mark.slow) for n in SLOW_CALLS),
 ]  # fmt: skip
 ROBOT_CALLS = ["rollout", "rollout_substeps", "step", "pose_kinematics"]
 
@@ -146,6 +148,7 @@ def test_memory_is_flat_over_repeated_direct_calls(spool):
     assert _rss_mb() - before < 20.0
 
 
+@pytest.mark.slow
 def test_still_works_under_jit_vmap_and_grad(spool):
     model, (Qa, _), (Qb, _) = spool
     st0 = wj.tendon_state(model, Qa[0])

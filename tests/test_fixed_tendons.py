@@ -169,6 +169,7 @@ def test_fixed_only_lengths_and_jacobian_equal_mujoco_and_the_formula(fixed_only
     ]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_mixed_lengths_and_jacobian_equal_mujoco_on_every_path(mixed):
     """The unrolled batch (dense and sparse), and the gathered evaluation (forced; one pose
     and the chunked batch, dense and sparse)."""
@@ -210,6 +211,7 @@ def test_mixed_lengths_and_jacobian_equal_mujoco_on_every_path(mixed):
     np.testing.assert_allclose(L_mj[:, 2], 1.5 * q["j4"] + 0.7 * q["j2"], atol=1e-14)
 
 
+@pytest.mark.slow
 def test_jacobian_matches_finite_differences_and_coefficients_are_differentiable(mixed):
     m, model = mixed
     Q = jnp.asarray(random_qpos(m, 4, np.random.default_rng(7)))
@@ -227,6 +229,7 @@ def test_jacobian_matches_finite_differences_and_coefficients_are_differentiable
     np.testing.assert_allclose(g.fixed_coef, want, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_rollout_and_pose_from_lengths_on_the_mixed_model(mixed):
     m, model = mixed
     T = 5
@@ -344,6 +347,7 @@ def test_bad_fixed_tendons_are_refused_by_name(fixed_only):
             wj.load_mjcf(m)
 
 
+@pytest.mark.slow
 def test_analysis_plots_and_cli_with_fixed_tendons(fixed_only, tmp_path, capsys):
     m, model = fixed_only
     traj = wj.sweep_trajectory(model, samples=4, joints="q1,q2")

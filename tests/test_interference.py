@@ -605,6 +605,7 @@ def test_per_cable_diameters_threshold_is_the_mean():
 # Limits: nothing NaN; gradients finite.
 
 
+@pytest.mark.slow
 def test_finite_at_the_limits_and_gradients():
     # All free, w = 0 wrapped cables, exactly parallel segments, coincident attachments.
     a = 1.0

@@ -217,6 +217,7 @@ def setup():
     return m, model, Q, mujoco_eval(m, Q)
 
 
+@pytest.mark.slow
 def test_matches_mujoco(setup):
     m, model, Q, (L_mj, J_mj, num, P_mj) = setup
     assert model.wrap_inside == (True, True)
@@ -314,6 +315,7 @@ def test_against_brute_force(kind):
     assert np.asarray(wp.valid).all()
 
 
+@pytest.mark.slow
 def test_limits_are_exact_and_finite():
     """End points on one ray (MuJoCo's exact branch), coincident, on the circle, at the centre,
     and a grazing segment: exact values where the maths gives them, finite gradients always."""
@@ -354,6 +356,7 @@ def test_limits_are_exact_and_finite():
 # --------------------------------------------------------------------------- derivatives, batching
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [CYL, SPH], ids=["cylinder", "sphere"])
 def test_gradients_match_finite_differences(k):
     rng = np.random.default_rng(31)
@@ -389,6 +392,7 @@ def test_gradients_match_finite_differences(k):
     np.testing.assert_allclose(np.asarray(gL), e, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_contact_point_derivative_is_the_implicit_one():
     """The 2D contact point's derivative (implicit-function theorem) against central finite
     differences of the reflection point solved to rounding (tol 1e-13), and, at MuJoCo's own
@@ -422,6 +426,7 @@ def test_contact_point_derivative_is_the_implicit_one():
     np.testing.assert_allclose(np.asarray(mj.px), np.asarray(fine(*e, R).px), atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [CYL, SPH], ids=["cylinder", "sphere"])
 def test_vmap_equals_loop_and_float32(k):
     rng = np.random.default_rng(41)

@@ -167,6 +167,7 @@ def _step_checks(p0s, p1s, lengths, g0, g1):
     return lip, np.abs(dl - trap), s0 + s1
 
 
+@pytest.mark.slow
 def test_sidesite_crossing_while_wrapped_does_not_snap():
     """The tendon helper's report: wrapped the longer way at 2.3 - 2.6 rad (MuJoCo's sidesite
     side), the sidesite's projection into the plane of the path passes the centre and MuJoCo's
@@ -228,6 +229,7 @@ def _mujoco_lengths(p0, p1, side, chunk=2000):
     return np.concatenate([q[0] for q in parts])
 
 
+@pytest.mark.slow
 def test_dense_random_motions_carry_without_snapping():
     """32 smooth random motions of p0 and p1 (1000 samples each), a random sidesite picking the
     initial state: the carried length never jumps, equals MuJoCo's where MuJoCo's side is the
@@ -395,6 +397,7 @@ def test_plane_flag_is_measured_on_the_step():
     assert not bool(tr.ambiguous) and int(tr.state.side) == 1
 
 
+@pytest.mark.compile_budget(80)  # the kernel run eagerly, op by op, against NumPy
 def test_transition_matches_numpy_reference():
     """Random steps (dense, medium, coarse; some from nearly collinear configurations; some
     into the sphere) from MuJoCo's memoryless states (with sidesites: both sides, arcs beyond

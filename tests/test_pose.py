@@ -318,6 +318,7 @@ def test_identify_state_table4_lists_the_mirror_states_and_a_link_turn_separates
     assert rms[k] < 1e-9 and np.sort(rms)[1] > 0.01
 
 
+@pytest.mark.slow
 def test_identify_state_generic_pose_is_unique():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state()

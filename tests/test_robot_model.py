@@ -168,6 +168,7 @@ def test_memoryless_side_is_minus_lam_of_the_short_way():
     assert seen == {-1, 0, 1}
 
 
+@pytest.mark.slow
 def test_world_jacobian_is_local_jacobian_times_R_transpose(paper_run):
     """d length / d omega_world by central differences of the general model's lengths along
     R -> exp([h e_k]_x) R (world-frame rotations), against J_local R^T."""
@@ -231,6 +232,7 @@ def test_robot_qpos_round_trip():
     assert np.all(qq[:, 0] >= 0)
 
 
+@pytest.mark.compile_budget(80)  # eager construction and checks of the layout
 def test_model_layout():
     robot = wj.paper_robot()
     model = robot_model(robot)

@@ -132,6 +132,7 @@ def test_coarse_with_substeps_equals_fine():
     assert bool(np.all(coarse.valid))
 
 
+@pytest.mark.slow
 def test_too_coarse_sampling_is_flagged_not_aliased():
     """120 deg steps about Z alias the branch: the samples must be flagged invalid."""
     robot, _, _, s0 = _paper_z()
@@ -150,6 +151,7 @@ def test_too_coarse_sampling_is_flagged_not_aliased():
     np.testing.assert_array_equal(np.asarray(fixed.n[-1]), [2, 1, 0, 1])
 
 
+@pytest.mark.slow
 def test_base_point_entering_cylinder_is_flagged_and_finite():
     """Tilt the link onto cable 1's base point: rho < a there; outputs stay finite."""
     robot = wj.paper_robot()

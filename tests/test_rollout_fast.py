@@ -109,6 +109,7 @@ def test_atan2_gradient_is_the_closed_form():
     np.testing.assert_allclose(np.asarray(gx), -y / r2, rtol=1e-12)
 
 
+@pytest.mark.compile_budget(80)  # eager grad at each axis point
 def test_atan2_gradient_on_the_axes():
     """Where y or x is exactly 0 (a base point on the x_i axis, as in the paper's Table 4 pose)
     the derivative is still the closed form, in both modes."""
@@ -150,7 +151,7 @@ def _loop_reference(robot, R, s0, max_step_rad):
     "case",
     [
         pytest.param("paper_spin", marks=pytest.mark.slow),
-        "into_cylinder",
+        pytest.param("into_cylinder", marks=pytest.mark.slow),
         pytest.param("coarse", marks=pytest.mark.slow),
     ],
 )

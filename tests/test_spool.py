@@ -116,6 +116,7 @@ def test_lengths_and_ten_J_match_mujoco_through_turns_and_payout(spools):
     assert (arm > 0).any() and (arm < 0).any()
 
 
+@pytest.mark.slow
 def test_sparse_and_gathered_paths_agree(spools, monkeypatch):
     m, model, Q, L_mj, J_mj, out = spools
     sp = wj.tendon_kinematics_batch(model, jnp.asarray(Q), sparse_jacobian=True)
@@ -156,6 +157,7 @@ def test_ten_J_is_the_derivative_of_the_length_and_continuous_through_payout(spo
     np.testing.assert_allclose(J, J_mj, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_gradients_in_the_models_leaves_match_central_differences(spools):
     m, model, Q, *_ = spools
     Qs = jnp.asarray(Q[::40])

@@ -76,6 +76,7 @@ def test_closure_margin_vs_scipy(m):
     np.testing.assert_array_equal(np.asarray(res.closure), ref > 1e-8)
 
 
+@pytest.mark.slow
 def test_feasible_and_min_norm_vs_scipy():
     rng = np.random.default_rng(3)
     m, N, lo, hi = 6, 40, 0.1, 2.0

@@ -123,6 +123,7 @@ def test_sites_jacobian_matches_central_differences(sites_model, sites_eval):
     np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_tendon_rollout_without_wraps_is_the_pointwise_result(sites_model, sites_eval):
     m, model = sites_model
     Q, _, (L, J, _, _) = sites_eval
@@ -173,6 +174,7 @@ def wrap_eval(request):
     return request.param, m, model, Q, mujoco_tendons(m, Q), ours_memoryless(model, jnp.asarray(Q))
 
 
+@pytest.mark.slow
 def test_wrapped_tendons_match_mujoco(wrap_eval):
     name, m, model, Q, (L_ref, J_ref), (L, J, valid, st) = wrap_eval
     np.testing.assert_allclose(L, L_ref, rtol=1e-9, atol=0)
@@ -185,6 +187,7 @@ def test_wrapped_tendons_match_mujoco(wrap_eval):
     assert np.mean(valid) > 0.5
 
 
+@pytest.mark.slow
 def test_wrapped_jacobian_matches_central_differences(wrap_eval):
     name, m, model, Q, _, (_, J, valid, st) = wrap_eval
     n = 100
@@ -255,6 +258,7 @@ def test_rollout_dense_trajectory_is_continuous_with_its_jacobian(wrap_model):
     assert n_change >= 3  # the trajectories go through wrap transitions while valid
 
 
+@pytest.mark.slow
 def test_rollout_agrees_with_mujoco_where_the_side_is_mujocos(wrap_model):
     m, model = wrap_model
     Q, _, _ = smooth_trajectory(m, T_ROLL, np.random.default_rng(31))

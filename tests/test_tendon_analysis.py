@@ -78,6 +78,7 @@ def mujoco_reference(xml, Q):
     return L, M
 
 
+@pytest.mark.slow
 def test_carried_path_matches_the_unrolled_geometry_past_a_full_turn(spool):
     model, traj, res = spool
     theta = np.linspace(LO, HI, N)
@@ -127,6 +128,7 @@ def test_state_changes_at_the_closed_form_angles_and_summary(spool):
     ]
 
 
+@pytest.mark.slow
 def test_pieces_are_independent_rollouts_and_arrays_are_accepted(spool):
     model, traj, res = spool
     Q2 = np.stack([traj.Q[0], traj.Q[0][::-1]])  # (2, N, 1): forwards and backwards

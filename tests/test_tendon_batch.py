@@ -76,6 +76,7 @@ def _assert_same(a, b, atol):
             np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.slow
 def test_batch_matches_mujoco(evaluated):
     m, model, Q, k, _ = evaluated
     L_mj, J_mj = mujoco_tendons(m, np.asarray(Q))
@@ -85,6 +86,7 @@ def test_batch_matches_mujoco(evaluated):
     assert np.asarray(k.lengths.valid).mean() >= 0.95
 
 
+@pytest.mark.slow
 def test_batch_equals_vmap(evaluated):
     _, model, Q, k, kv = evaluated
     assert k.jacobian.shape == (N_Q, model.ntendon, model.nv)
@@ -92,6 +94,7 @@ def test_batch_equals_vmap(evaluated):
     _assert_same(k, kv, 1e-13)
 
 
+@pytest.mark.slow
 def test_batch_with_given_states_equals_vmap(evaluated):
     _, model, Q, _, kv = evaluated
     # the other side of every wrapped segment: a state MuJoCo would not choose (the sites
@@ -277,6 +280,7 @@ def test_sparse_jacobian_holds_every_nonzero_entry(monkeypatch, name, gathered):
         ent.dense(sp.jacobian[:, :-1])
 
 
+@pytest.mark.slow
 def test_bad_input_is_refused_with_named_errors():
     _, model, Q = _load("wraps")
     Q = jnp.asarray(Q[:4])
@@ -297,6 +301,7 @@ def test_bad_input_is_refused_with_named_errors():
         wj.tendon_kinematics_batch(model, Q, st._replace(side=st.side[:3]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "gathered, sparse, n, chunk",
     [(False, False, 200, 48), (False, True, 40, 48), (True, False, 40, 48), (True, True, 200, 48)],
@@ -333,6 +338,7 @@ def test_out_buffers_are_overwritten_and_reused_when_donated(
         _assert_same(given, fresh(Qa, st), 0.0)
 
 
+@pytest.mark.slow
 def test_bad_out_is_refused_with_named_errors():
     _, model, Q = _load("wraps")
     Q = jnp.asarray(Q[:4])

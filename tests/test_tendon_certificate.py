@@ -435,6 +435,7 @@ def observed(m, model, fine, T):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_bounds_hold_on_dense_samples_of_random_steps(seed):
     """Property: wherever a bound exists it is >= what dense samples of the step observe
@@ -506,6 +507,7 @@ def rollouts():
     return res
 
 
+@pytest.mark.slow
 def test_certified_coarse_steps_equal_the_subsampled_rollout(rollouts):
     """Wherever the coarse rollout is certified (and the kernels flag nothing), its sides,
     turns, wrap angles and lengths equal those of the rollout sub-sampled 100x (itself
@@ -535,6 +537,7 @@ def test_certified_coarse_steps_equal_the_subsampled_rollout(rollouts):
     assert n_cmp > 200 and n_wrong >= 5, (n_cmp, n_wrong, n_flagged)
 
 
+@pytest.mark.slow
 def test_step_bound_vmap_equals_loop():
     m, model = random_model(1)
     rng = np.random.default_rng(5)

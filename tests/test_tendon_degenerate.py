@@ -119,6 +119,7 @@ def test_rollout_through_the_surface_is_valid_and_equals_mujoco(inside):
     assert np.asarray(wj.tendon_step_certificate(model, Qj).straight).all()
 
 
+@pytest.mark.slow
 def test_really_untrustworthy_cases_are_still_flagged(inside):
     _, model, Q, _, _, deg = inside
     # A wrapped state given where a site is inside: not MuJoCo's path, not the model's.

@@ -31,6 +31,10 @@ from wrapjax._src.tree.kinematics import (
     stacked_moving_frames,
 )
 
+# The full tier: large models and oracle sweeps (tests/test_tendon_degenerate.py keeps a small
+# gathered-path case against MuJoCo in the default tier).
+pytestmark = pytest.mark.slow
+
 MYO = os.path.join(os.path.dirname(__import__("myo_sim").__file__), "models")
 MODELS = {"tree": TREE_XML, "wraps": WRAP_XML}
 N_Q = 60

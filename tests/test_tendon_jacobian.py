@@ -49,6 +49,7 @@ def evaluated(request):
     return m, model, Q, mujoco_tendons(m, Q), _closed_and_autodiff(model, jnp.asarray(Q))
 
 
+@pytest.mark.slow
 def test_closed_form_jacobian_matches_mujoco_ten_J(evaluated):
     m, model, Q, (L_ref, J_ref), (L, J, _, st) = evaluated
     np.testing.assert_allclose(L, L_ref, rtol=1e-9, atol=0)
@@ -56,11 +57,13 @@ def test_closed_form_jacobian_matches_mujoco_ten_J(evaluated):
     assert np.abs(J_ref).max() > 0.1
 
 
+@pytest.mark.slow
 def test_closed_form_jacobian_matches_autodiff(evaluated):
     m, model, Q, _, (_, J, J_ad, _) = evaluated
     np.testing.assert_allclose(J, J_ad, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_closed_form_jacobian_matches_central_differences(evaluated):
     m, model, Q, _, (_, J, _, st) = evaluated
     n, h = 50, 1e-6
@@ -81,6 +84,7 @@ def test_closed_form_jacobian_matches_central_differences(evaluated):
     np.testing.assert_allclose(J[:n], fd(jnp.asarray(Q[:n]), states), rtol=0, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_kinematics_in_one_pass_equals_the_separate_functions(evaluated):
     m, model, Q, _, (L, J, _, st) = evaluated
     for q in Q[:5]:
@@ -95,6 +99,7 @@ def test_kinematics_in_one_pass_equals_the_separate_functions(evaluated):
         np.testing.assert_allclose(k.jacobian, tendon_jacobian(model, q, s), rtol=0, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_closed_form_jacobian_vmap_equals_loop(evaluated):
     m, model, Q, _, (_, J, _, _) = evaluated
     one = jax.jit(lambda q: tendon_kinematics(model, q).jacobian)
@@ -103,6 +108,7 @@ def test_closed_form_jacobian_vmap_equals_loop(evaluated):
         np.testing.assert_allclose(J[i], Ji, rtol=0, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_moving_frames_reproduce_mujoco_body_poses(evaluated):
     """Every body = its moving frame o its fixed offset (the static collapse) == MuJoCo."""
     m, model, Q, _, _ = evaluated

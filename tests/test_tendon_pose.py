@@ -239,6 +239,7 @@ def wraps():
 # -------------------------------------------------------------------------------- round trips
 
 
+@pytest.mark.slow
 def test_track_round_trip_elbow_recovers_q_and_the_wrap_state_sequence(elbow):
     model, Q, s0, ro, tr = elbow
     assert ro.valid.all()
@@ -262,6 +263,7 @@ def test_track_round_trip_elbow_recovers_q_and_the_wrap_state_sequence(elbow):
     np.testing.assert_allclose(L_mj[agree], ro.length[agree], rtol=0, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_track_round_trip_ball_joint_through_wrap_entries(wraps):
     model, Q, s0, ro, tr = wraps
     assert ro.valid.all()
@@ -278,6 +280,7 @@ def test_track_round_trip_ball_joint_through_wrap_entries(wraps):
     assert np.all(np.isinf(tr.condition))
 
 
+@pytest.mark.slow
 def test_track_state_is_that_of_tendon_rollout_along_the_estimates(wraps):
     model, Q, s0, ro, tr = wraps
     _, ro2 = _rollout(model, jnp.asarray(tr.q), s0)
@@ -288,6 +291,7 @@ def test_track_state_is_that_of_tendon_rollout_along_the_estimates(wraps):
 # -------------------------------------------------------------------------- one pose, noise
 
 
+@pytest.mark.slow
 def test_noise_matches_reported_covariance_chi_square(elbow):
     model, Q, s0, ro, tr = elbow
     std = 1e-5
@@ -313,6 +317,7 @@ def test_noise_matches_reported_covariance_chi_square(elbow):
     assert abs(np.mean(stat > 5.991) - 0.05) < 0.05  # the 95 % quantile of chi-square(2)
 
 
+@pytest.mark.slow
 def test_unreachable_inconsistent_and_out_of_range_lengths(elbow):
     model, Q, s0, ro, tr = elbow
     p = 40
@@ -340,6 +345,7 @@ def test_unreachable_inconsistent_and_out_of_range_lengths(elbow):
     assert est.at_limit[2, 1] and est.q[2, 1] == pytest.approx(lo[1], abs=1e-12)
 
 
+@pytest.mark.slow
 def test_unobservable_joint_reported_and_left_at_its_guess(wraps):
     model, Q, s0, ro, tr = wraps
     # The loose joint (dof 4) is crossed by no tendon: flagged, left at its guess (0.8).
@@ -370,6 +376,7 @@ def test_covariance_of_a_rank_deficient_jacobian_against_numpy():
 # ------------------------------------------------------------------------------- gradients
 
 
+@pytest.mark.slow
 def test_gradients_wrt_lengths_and_model_match_exact_and_central_differences(elbow):
     """d q / d (lengths, site positions) by the implicit function theorem (forward mode).
 
@@ -449,6 +456,7 @@ def identified(elbow):
     return p, res, captured
 
 
+@pytest.mark.slow
 def test_identify_recovers_the_true_wrap_state_elbow(elbow, identified):
     model, Q, s0, ro, tr = elbow
     p, res, _ = identified
@@ -493,6 +501,7 @@ def _assert_same(batched, looped, what, atol=1e-13):
             )
 
 
+@pytest.mark.slow
 def test_pose_batch_equals_each_row_solved_alone(elbow):
     """A batch of distinct held-state solves (other poses, states, guesses; converging in
     different numbers of iterations, one unreachable) equals each row solved on its own (the
@@ -526,6 +535,7 @@ def test_pose_batch_equals_each_row_solved_alone(elbow):
         np.testing.assert_allclose(dq[i : i + 1], dq1, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_track_vmapped_over_trajectories_equals_the_loop(elbow):
     """`vmap(tendon_track)` over two trajectories (other start, state and guess) equals
     `tendon_track` run on each in a Python loop: same estimates to round-off, same flags and
@@ -548,6 +558,7 @@ def test_track_vmapped_over_trajectories_equals_the_loop(elbow):
     np.testing.assert_array_equal(np.asarray(out.side[0]), tr.side)
 
 
+@pytest.mark.slow
 def test_identify_batch_equals_the_solves_one_by_one(elbow, identified):
     """The vmapped (combination x start) batch inside `identify_tendon_state` equals the same
     held-state solves done separately by `tendon_pose_from_lengths` (each from its start, in
@@ -597,6 +608,7 @@ def test_identify_batch_equals_the_solves_one_by_one(elbow, identified):
 # ------------------------------------------------------------------------------- bad input
 
 
+@pytest.mark.slow
 def test_bad_input_refused_with_named_errors_before_tracing(elbow):
     model, Q, s0, ro, tr = elbow
     L = ro.length[:3]

@@ -29,6 +29,9 @@ from tests.mjcf_models import MYO, WRAP_XML
 from wrapjax._src.tendon.paths import tendon_kinematics
 from wrapjax.cli.tendons import load_model
 
+# The full tier: float32 against float64 on 1000 poses of larger models.
+pytestmark = pytest.mark.slow
+
 N = 1000
 U32 = float(np.finfo(np.float32).eps) / 2
 MODELS = {"wraps": WRAP_XML, "myoelbow": os.path.join(MYO, "elbow/myoelbow_2dof6muscles.xml")}

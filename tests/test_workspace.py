@@ -33,6 +33,7 @@ def enum(paper):
     return workspace(paper[0], tilt_grid(**GRID), mode="enumerate", progress=False)
 
 
+@pytest.mark.slow
 def test_regions_consistent(cont, enum):
     for res in (cont, enum):
         assert res.conventional.shape == (9, 3, 2)
@@ -136,6 +137,7 @@ print("OK")
 """
 
 
+@pytest.mark.slow
 def test_sharded_equals_unsharded():
     env = dict(
         os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu"

@@ -53,6 +53,7 @@ def test_chunk_derived_from_the_budget():
     assert p32.bytes_per_combination * 2 == en.enumerate_plan(5, 0, poses=10).bytes_per_combination
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("m, n_max", [(4, 1), (5, 0)])
 def test_bytes_estimate_bounds_the_compiled_buffers(m, n_max):
     """XLA's own buffer assignment of one chunk (temporaries and outputs) stays within the
@@ -82,6 +83,7 @@ def test_bytes_estimate_bounds_the_compiled_buffers(m, n_max):
     assert used > tight * chunk * plan.bytes_per_pose
 
 
+@pytest.mark.slow
 def test_small_budget_gives_the_same_map():
     robot = wj.paper_robot()
     g = wj.tilt_grid(**GRID)

@@ -18,12 +18,15 @@ sys.path.insert(0, str(Path(__file__).parent))
 import make_workspace_reference as ref  # noqa: E402
 
 CASES = {name: (robot, grid, s0) for name, robot, grid, s0 in ref.cases()}
+# The default tier keeps the paper robot's full continuation map and plain enumerate map.
+DEFAULT = {("paper", "continuation", "full"), ("paper", "enumerate", "plain")}
 PARAMS = [
-    (name, mode, v)
+    (name, mode, v) if (name, mode, v) in DEFAULT else
+    pytest.param(name, mode, v, marks=pytest.mark.slow)
     for name in CASES
     for mode in ("continuation", "enumerate")
     for v in ("plain", "full")
-]
+]  # fmt: skip
 
 
 def _branch_margin(robot, grid, idx, lam, n):
@@ -76,6 +79,7 @@ def test_same_maps_as_reference(name, mode, variant):
             np.testing.assert_array_equal(g, w, err_msg=k)
 
 
+@pytest.mark.slow
 def test_continuation_map_equals_per_pose_rollout():
     # Each pose's history, stated in the sweep docstring (spin from 0, then tilt, then
     # azimuth, each through the grid values 0 outwards with 1 deg sub-steps), rolled out
@@ -134,6 +138,7 @@ def test_continuation_map_equals_per_pose_rollout():
                 np.testing.assert_array_equal(res.n[i, j, k], np.asarray(out.n[-1]))
 
 
+@pytest.mark.slow
 def test_lines_cut_into_segments_give_the_same_map(monkeypatch):
     # Long lines are cut along their samples with the wrap state carried between the
     # pieces (the 10^7-pose sweeps); forced here on a small grid with tiny chunks.
@@ -156,7 +161,7 @@ def test_lines_cut_into_segments_give_the_same_map(monkeypatch):
     np.testing.assert_allclose(cut.margin, whole.margin, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("m", [4, 5])
+@pytest.mark.parametrize("m", [4, pytest.param(5, marks=pytest.mark.slow)])
 def test_batched_statics_equal_the_per_pose_functions(m):
     # The component-wise closure on whole batches (`_evaluate_batch`) against the per-pose
     # `_evaluate` (wrench_closure, straight_structure_matrix, ...) on random and degenerate

@@ -63,6 +63,10 @@ def _case(name):
     return robot, grid, kw
 
 
+# The full tier (the maps fixture computes four workspace maps); tests/test_interference.py
+# checks the clearance against brute force in the default tier.
+pytestmark = pytest.mark.slow
+
 CASES = ("paper_cont", "paper_enum", "random_cont", "random_enum")
 
 

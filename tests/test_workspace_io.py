@@ -106,6 +106,7 @@ def test_save_adds_the_suffix_and_load_refuses_bad_files(results, tmp_path):
         wj.load_workspace(bad)
 
 
+@pytest.mark.slow
 def test_cli_save(tmp_path, capsys):
     out = tmp_path / "ws.npz"
     rc = main(

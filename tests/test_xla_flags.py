@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import pytest
 from test_tendon import mujoco_tendons
 from test_tendon_gathered import _legs_xml
 from test_tree import random_qpos
@@ -69,6 +70,7 @@ def test_float32_matrix_times_gathered_vectors_plus_constant_row_by_row():
     assert err.max() < 1e-5 * (1 + np.abs(want).max()), np.nonzero(err > 1e-5)[0][:5]
 
 
+@pytest.mark.slow
 def test_myolegs_float32_batch_equals_mujoco_row_by_row(tmp_path):
     """Body positions and tendon lengths of the assembled myolegs model, float32, vmapped over
     1000 random poses, against MuJoCo (float64) for every row: within float32 round-off."""

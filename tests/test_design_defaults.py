@@ -123,6 +123,7 @@ def test_cone_target_default_state_is_the_home_rule_for_any_cable_count(m):
         assert frac > 0.5
 
 
+@pytest.mark.compile_budget(120)  # eager calls (one small program per op): the default rule
 def test_cone_target_home_rule_where_a_cable_cuts_the_link():
     """A robot whose straight cables cut the link at R[0]: they start wrapped the short way."""
     robot = rig(4, offset=2.0)
@@ -142,6 +143,7 @@ def test_cone_target_home_rule_where_a_cable_cuts_the_link():
     np.testing.assert_array_equal(np.asarray(flat.state0(robot).lam), lam_I)
 
 
+@pytest.mark.compile_budget(120)  # eager calls (one small program per op): the default rule
 def test_cone_target_from_a_given_state_and_explicit_directions():
     robot = rig(6)
     R0 = _rot_y(np.deg2rad(30.0))

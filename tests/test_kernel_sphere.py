@@ -284,6 +284,7 @@ def test_dense_random_motions_carry_without_snapping():
     assert np.sum(snap_mj & ~lip) == 0
 
 
+@pytest.mark.compile_budget(120)  # eager calls (one small program per op): the kernel
 def test_default_max_step_does_not_flag_a_distant_wrap():
     """Points 10 radii away on nearly opposite sides (Delta = 3.0 rad): the wrap (alpha = 3.0 -
     2 acos(0.1) = 0.0588 rad) is not ambiguous at its first sample with the default pi / 2 (the

@@ -123,6 +123,7 @@ def _check(out, ref, outside, w_atol):
     )
 
 
+@pytest.mark.compile_budget(120)  # eager calls (one small program per op): the mixed batch
 def test_vmapped_mixed_batch_equals_numpy_loop():
     robot = wj.paper_robot()
     s0 = wj.paper_initial_state(robot)

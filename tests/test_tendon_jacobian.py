@@ -141,6 +141,7 @@ def test_frame_plan_collapses_jointless_chains():
     assert plan.dofs[1] == {0} and plan.dofs[2] == {0, 1}
 
 
+@pytest.mark.compile_budget(120)  # eager calls (one small program per op): a fresh model
 def test_jacobian_of_a_tendon_within_one_body_is_exactly_zero():
     model = wj.load_mjcf(SITES_XML)
     J = tendon_jacobian(model, model.qpos0, WrapSegmentState(*wj.tendon_state(model, model.qpos0)))

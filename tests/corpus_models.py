@@ -9,6 +9,10 @@ resolver is loaded from its file and applied, as myosuite does, so that they com
 the patched copies next to the originals, or into a temporary folder). Files MuJoCo cannot
 compile (a missing mesh, a test asset that is broken on purpose) are listed by
 `corpus_models(failures=True)`. Shared by tests/test_corpus.py and benchmark scripts.
+
+It also holds the MuJoCo side of the comparisons (`random_qpos`, `mujoco_tendons`, used by many
+tests as well): numpy and mujoco only, no pytest, no wrapjax, so that benchmarks/ imports it
+(with tests/ on sys.path) without importing a test module.
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ import importlib.util
 import re
 from dataclasses import dataclass
 from pathlib import Path
+
+import mujoco
+import numpy as np
 
 PACKAGES = ("dm_control", "myosuite", "myo_sim")
 
@@ -64,8 +71,6 @@ class CorpusModel:
     nmocap: int
 
     def compile(self):
-        import mujoco
-
         return mujoco.MjModel.from_xml_path(str(self.path))
 
 
@@ -80,8 +85,6 @@ def _is_model_file(f: Path) -> bool:
 
 @functools.cache
 def _walk() -> tuple[tuple[CorpusModel, ...], tuple[tuple[str, str], ...]]:
-    import mujoco
-
     models, failures = [], []
     for pkg in PACKAGES:
         root = package_dir(pkg)
@@ -109,3 +112,44 @@ def corpus_models(failures: bool = False):
     `failures`, also the (id, MuJoCo's message) of the model files MuJoCo cannot compile."""
     models, failed = _walk()
     return (models, failed) if failures else models
+
+
+def random_qpos(m: mujoco.MjModel, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, nq) random configurations: limited 1-dof joints inside their range, others in
+    [-pi, pi] (hinge) or [-0.5, 0.5] (slide), uniform unit quaternions, free positions in a box."""
+    Q = np.zeros((n, m.nq))
+    for j in range(m.njnt):
+        a, t = m.jnt_qposadr[j], int(m.jnt_type[j])
+        if t in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            if m.jnt_limited[j]:
+                lo, hi = m.jnt_range[j]
+            elif t == int(mujoco.mjtJoint.mjJNT_HINGE):
+                lo, hi = -np.pi, np.pi
+            else:
+                lo, hi = -0.5, 0.5
+            Q[:, a] = rng.uniform(lo, hi, n)
+        else:
+            if t == int(mujoco.mjtJoint.mjJNT_FREE):
+                Q[:, a : a + 3] = rng.uniform(-1, 1, (n, 3))
+                a += 3
+            quat = rng.normal(size=(n, 4))
+            Q[:, a : a + 4] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    return Q
+
+
+def mujoco_tendons(m: mujoco.MjModel, Q: np.ndarray):
+    """MuJoCo's ten_length (T, ntendon) and dense ten_J (T, ntendon, nv) at each qpos
+    (mj_kinematics + mj_comPos + mj_tendon; mujoco 4's sparse ten_J densified)."""
+    d = mujoco.MjData(m)
+    L = np.zeros((len(Q), m.ntendon))
+    J = np.zeros((len(Q), m.ntendon, m.nv))
+    for k, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        L[k] = d.ten_length
+        for t in range(m.ntendon):  # ten_J is sparse (CSR, structure in mjModel) in mujoco 4
+            adr, nnz = m.ten_J_rowadr[t], m.ten_J_rownnz[t]
+            J[k, t, m.ten_J_colind[adr : adr + nnz]] = d.ten_J[adr : adr + nnz]
+    return L, J

@@ -12,9 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from corpus_models import corpus_models, missing_packages
-from test_tendon import mujoco_tendons
-from test_tree import random_qpos
+from corpus_models import corpus_models, missing_packages, mujoco_tendons, random_qpos
 
 import wrapjax as wj
 

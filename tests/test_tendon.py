@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from corpus_models import mujoco_tendons  # noqa: F401  (moved there; tests import it from here)
 from test_tree import random_qpos
 
 import wrapjax as wj
@@ -17,23 +18,6 @@ from wrapjax._src.tendon.paths import tendon_jacobian, tendon_lengths
 from wrapjax._src.tree.kinematics import integrate_pos
 
 N_Q = 1000
-
-
-def mujoco_tendons(m: mujoco.MjModel, Q: np.ndarray):
-    """MuJoCo's ten_length (T, ntendon) and dense ten_J (T, ntendon, nv) at each qpos."""
-    d = mujoco.MjData(m)
-    L = np.zeros((len(Q), m.ntendon))
-    J = np.zeros((len(Q), m.ntendon, m.nv))
-    for k, q in enumerate(Q):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_tendon(m, d)
-        L[k] = d.ten_length
-        for t in range(m.ntendon):  # ten_J is sparse (CSR, structure in mjModel) in mujoco 4
-            adr, nnz = m.ten_J_rowadr[t], m.ten_J_rownnz[t]
-            J[k, t, m.ten_J_colind[adr : adr + nnz]] = d.ten_J[adr : adr + nnz]
-    return L, J
 
 
 @jax.jit

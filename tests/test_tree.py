@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from corpus_models import random_qpos  # noqa: F401  (moved there; tests import it from here)
 
 import wrapjax as wj
 from wrapjax._src.tree.kinematics import integrate_pos, site_positions, surface_frames
@@ -59,29 +60,6 @@ TREE_XML = """
 """
 
 N_Q = 300
-
-
-def random_qpos(m: mujoco.MjModel, n: int, rng: np.random.Generator) -> np.ndarray:
-    """(n, nq) random configurations: limited 1-dof joints inside their range, others in
-    [-pi, pi] (hinge) or [-0.5, 0.5] (slide), uniform unit quaternions, free positions in a box."""
-    Q = np.zeros((n, m.nq))
-    for j in range(m.njnt):
-        a, t = m.jnt_qposadr[j], int(m.jnt_type[j])
-        if t in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            if m.jnt_limited[j]:
-                lo, hi = m.jnt_range[j]
-            elif t == int(mujoco.mjtJoint.mjJNT_HINGE):
-                lo, hi = -np.pi, np.pi
-            else:
-                lo, hi = -0.5, 0.5
-            Q[:, a] = rng.uniform(lo, hi, n)
-        else:
-            if t == int(mujoco.mjtJoint.mjJNT_FREE):
-                Q[:, a : a + 3] = rng.uniform(-1, 1, (n, 3))
-                a += 3
-            quat = rng.normal(size=(n, 4))
-            Q[:, a : a + 4] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-    return Q
 
 
 def mujoco_kinematics(m: mujoco.MjModel, Q: np.ndarray):

@@ -46,6 +46,7 @@ Layout (dependencies point one way, top to bottom):
 # First of all, before anything starts JAX: the XLA:CPU workaround flag (see xla_flags.py).
 from wrapjax._src import xla_flags as _xla_flags  # isort: skip
 from wrapjax import design as design
+from wrapjax._src.compile_cache import enable_compile_cache as enable_compile_cache
 from wrapjax._src.io.mjcf import load_mjcf as load_mjcf
 from wrapjax._src.io.mjcf_write import mjcf_xml as mjcf_xml
 from wrapjax._src.io.mjcf_write import save_mjcf as save_mjcf
@@ -183,6 +184,7 @@ __all__ = [
     "cable_interference",
     "cables_clear_mask",
     "design",
+    "enable_compile_cache",
     "euler_grid",
     "euler_zyx_deg",
     "external_torque",

@@ -8,6 +8,9 @@ Shared behaviour, for every sub-command (`main`):
 * an option that takes one value keeps a value that starts with `-` and a digit
   (`--a0 -180:180:73`, `--tilt -30`, `--a2 -1,0,1`), as with `--a0=-180:180:73`;
 * `--float32` is accepted before or after the sub-command;
+* `--compile-cache DIR` (before or after the sub-command; default: the ``WRAPJAX_COMPILE_CACHE``
+  environment variable, else off) keeps JAX's compiled programs in DIR, so that a later run
+  of the same command loads them instead of compiling (`wrapjax.enable_compile_cache`);
 * a closed output pipe (`wrapjax rollout ... | head`) ends the command quietly (exit 0);
 * a bad input (ValueError) or an unreadable path (a folder given as a file, no permission,
   ...) is one line on stderr, `wrapjax COMMAND: error: ...`, naming the path; exit 2.
@@ -23,6 +26,11 @@ import sys
 
 _SUBCOMMANDS = ("paper", "rollout", "workspace", "design", "pose", "tendons")
 
+_COMPILE_CACHE_HELP = (
+    "keep JAX's compiled programs in DIR (created if needed) and load them from there in later "
+    "runs instead of compiling (default: $WRAPJAX_COMPILE_CACHE, else no cache)"
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available sub-command."""
@@ -33,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--float32", action="store_true", help="compute in float32 (default: float64)"
     )
+    parser.add_argument("--compile-cache", metavar="DIR", default=None, help=_COMPILE_CACHE_HELP)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _SUBCOMMANDS:
         try:
@@ -50,6 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
                 action="store_true",
                 default=argparse.SUPPRESS,
                 help="compute in float32 (also accepted before the sub-command)",
+            )
+        if "--compile-cache" not in p._option_string_actions:
+            p.add_argument(
+                "--compile-cache",
+                metavar="DIR",
+                default=argparse.SUPPRESS,
+                help=_COMPILE_CACHE_HELP + " (also accepted before the sub-command)",
             )
     return parser
 
@@ -121,6 +137,17 @@ def _quiet_broken_pipe() -> None:
         pass
 
 
+def _compile_cache(args: argparse.Namespace) -> None:
+    """Switches JAX's persistent compilation cache on where --compile-cache or
+    WRAPJAX_COMPILE_CACHE names a folder (the option wins; an empty value: off)."""
+    from wrapjax._src.compile_cache import compile_cache_from_env, enable_compile_cache
+
+    if args.compile_cache is None:
+        compile_cache_from_env()
+    elif args.compile_cache.strip():
+        enable_compile_cache(args.compile_cache)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs the CLI; returns the process exit code."""
     args = parse_args(argv)
@@ -132,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
 
     jax.config.update("jax_enable_x64", not args.float32)
     try:
+        _compile_cache(args)
         code = int(args.func(args) or 0)
         sys.stdout.flush()
         return code

@@ -225,8 +225,9 @@ def main(argv=None) -> int:
     lines.append(
         "\n## Persistent compilation cache (`--compile-cache DIR` / "
         "`wrapjax.enable_compile_cache`): cold (empty DIR) vs warm (second process)\n\n"
-        "| case | first result s (paper: whole process) | process s | XLA compile s | XLA "
-        "compiles | cache hits |\n|---|---|---|---|---|---|\n" + "\n".join(cache_rows)
+        "| case | first result s (paper: whole process) | process s | XLA compile (warm: "
+        "cache load) s | XLA compiles | cache hits |\n|---|---|---|---|---|---|\n"
+        + "\n".join(cache_rows)
     )
     notes = [
         f"batch: {a.poses} random poses, float64; rollout: T = {a.steps} samples (tendon_state "

@@ -1,5 +1,6 @@
 """`python benchmarks/run.py --smoke` runs end to end and writes the expected cases."""
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -63,3 +64,23 @@ def test_smoke_default_output_is_not_the_committed_folder():
     assert smoke_dir.resolve() != committed
     assert committed not in smoke_dir.resolve().parents
     assert bench_run.default_out_dir(smoke=False).resolve() == committed
+
+
+@pytest.mark.slow
+def test_bench_corpus_smoke(tmp_path):
+    """benchmarks/bench_corpus.py on one small model (a fresh process per model) writes its
+    table: the model loads and agrees with MuJoCo, with the timings split."""
+    pytest.importorskip("mujoco")
+    if importlib.util.find_spec("myo_sim") is None:
+        pytest.skip("needs myo-sim")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_corpus.py"), "--smoke", "--only",
+         "legacy/finger/myofinger_v0.xml", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    (row,) = json.loads((tmp_path / "corpus.json").read_text())["models"]
+    assert row["loads"] and row["err_length"] < 1e-9 and row["err_jacobian"] < 1e-9
+    assert row["invalid_but_equal_frac"] == 0
+    assert row["first_call"]["compile_s"] > 0 and row["stages"]["compile_s"] > 0
+    assert (tmp_path / "corpus.md").read_text().startswith("# wrapjax on the MJCF corpus")

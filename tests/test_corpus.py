@@ -3,9 +3,9 @@
 finds them).
 
 Per model: MuJoCo's ten_length and ten_J (mj_kinematics + mj_comPos + mj_tendon) at a few random
-poses against one `tendon_kinematics_batch` call (one compile per model), to 1e-9. The models
-with fixed tendons (dm_control's, myosuite's bimanual arm) are expected to load as well: fixed
-tendons are being added on another branch, and these cases fail until it lands.
+poses against one `tendon_kinematics_batch` call (one compile per model), to 1e-9, and `valid`
+at every (pose, tendon) entry, since each value is MuJoCo's (benchmarks/bench_corpus.py prints
+the same comparison as a table, with compile and run times).
 """
 
 import jax
@@ -56,3 +56,5 @@ def test_corpus_model_loads_and_agrees_with_mujoco(case):
     L, J = mujoco_tendons(m, Q)
     np.testing.assert_allclose(np.asarray(k.lengths.length), L, rtol=0, atol=TOL)
     np.testing.assert_allclose(np.asarray(k.jacobian), J, rtol=0, atol=TOL)
+    # every value is MuJoCo's (above), so every entry is valid: `valid` means "trust this value"
+    assert np.asarray(k.lengths.valid).all()

@@ -315,17 +315,39 @@ class _Frames(NamedTuple):
     surf: tuple  # (nsurf, 3, 3), (nsurf, 3): surface frames in their moving body's frame
 
 
-def _frames(model: Model, mov: list[int]) -> _Frames:
+def _wrap_bodies(model: Model, mov: list[int]) -> frozenset:
+    """The moving bodies (and the world, 0) whose frames the wrap segments read: those moving
+    their sites and surfaces, and the moving bodies above them (above a free joint too: the
+    bound reads every joint on the tree path between a site and its surface, `_plan`)."""
+    ws = model.wrap_segments
+    todo = [mov[model.site_body[s]] for w in ws for s in (w.site0, w.site1)]
+    todo += [mov[model.wrap_body[w.surface]] for w in ws]
+    out = {0}
+    while todo:
+        b = todo.pop()
+        if b in out:
+            continue
+        out.add(b)
+        todo.append(mov[model.body_parent[b]])
+    return frozenset(out)
+
+
+def _frames(model: Model, mov: list[int], only=None) -> _Frames:
+    """`_Frames`; with `only` (moving bodies, `_wrap_bodies`) just the parts the wrap segments
+    read: the pre-joint offsets of those bodies and the frames of the wrap segments' sites and
+    surfaces (the other sites' and surfaces' rows: the identity, never read)."""
     pre = {}
     for b in sorted(set(model.jnt_body)):
-        if model.jnt_type[model.jnt_body.index(b)] == "free":
+        if model.jnt_type[model.jnt_body.index(b)] == "free" or (
+            only is not None and b not in only
+        ):
             continue
         pre[b] = _fixed_chain(model, mov[model.body_parent[b]], b)
 
-    def attach(bodies, pos, quat):
+    def attach(bodies, pos, quat, used):
         Rs, ps = [], []
         for i, b in enumerate(bodies):
-            if mov[b] == b:
+            if mov[b] == b or (used is not None and i not in used):
                 R, p = jnp.eye(3, dtype=pos.dtype), jnp.zeros((3,), pos.dtype)
             else:
                 R, p = _fixed_chain(model, mov[b], b)
@@ -335,14 +357,19 @@ def _frames(model: Model, mov: list[int]) -> _Frames:
             return jnp.zeros((0, 3, 3), pos.dtype), jnp.zeros((0, 3), pos.dtype)
         return jnp.stack(Rs), jnp.stack(ps)
 
+    ws = model.wrap_segments
+    sites = surfs = None
+    if only is not None:
+        sites = {s for w in ws for s in (w.site0, w.site1)}
+        surfs = {w.surface for w in ws}
     return _Frames(
         pre,
-        attach(model.site_body, model.site_pos, model.site_quat),
-        attach(model.wrap_body, model.wrap_pos, model.wrap_quat),
+        attach(model.site_body, model.site_pos, model.site_quat, sites),
+        attach(model.wrap_body, model.wrap_pos, model.wrap_quat, surfs),
     )
 
 
-def _moving_world(model: Model, mov: list[int], fr: _Frames, q: jax.Array):
+def _moving_world(model: Model, mov: list[int], fr: _Frames, q: jax.Array, only=None):
     """World frames of the moving bodies and every joint's world anchor and axis at q.
 
     A body's joints act in order, each in the frame reached before it (mj_kinematics): that
@@ -351,7 +378,8 @@ def _moving_world(model: Model, mov: list[int], fr: _Frames, q: jax.Array):
 
     Returns:
         ``(frames, anchor, axis)``: dict body -> (R (3, 3), p (3,)) for the world (0) and the
-        moving bodies; (njnt,) lists of (3,) anchors and axes.
+        moving bodies; (njnt,) lists of (3,) anchors and axes. With `only` (moving bodies,
+        `_wrap_bodies`) just those bodies' frames and joints (the other joints' entries None).
     """
     dt = model.body_pos.dtype
     frames = {0: (jnp.eye(3, dtype=dt), jnp.zeros((3,), dt))}
@@ -361,6 +389,8 @@ def _moving_world(model: Model, mov: list[int], fr: _Frames, q: jax.Array):
     for j, b in enumerate(model.jnt_body):
         joints_of.setdefault(b, []).append(j)
     for b in sorted(joints_of):
+        if only is not None and b not in only:
+            continue
         js = joints_of[b]
         if model.jnt_type[js[0]] == "free":
             a = int(model.jnt_qposadr[js[0]])
@@ -390,10 +420,10 @@ def _moving_world(model: Model, mov: list[int], fr: _Frames, q: jax.Array):
     return frames, anchor, axis
 
 
-def _sample_geometry(model: Model, plan: _Plan, mov, fr: _Frames, q: jax.Array):
+def _sample_geometry(model: Model, plan: _Plan, mov, fr: _Frames, q: jax.Array, only=None):
     """At one configuration: local end points (nwrap, 3) x 2 and the (end point, joint)
-    distances (nrot,)."""
-    frames, anchor, axis = _moving_world(model, mov, fr, q)
+    distances (nrot,) (`only`: as `_moving_world`)."""
+    frames, anchor, axis = _moving_world(model, mov, fr, q, only)
     ws = model.wrap_segments
     s0 = [w.site0 for w in ws]
     s1 = [w.site1 for w in ws]
@@ -603,8 +633,9 @@ def _bounds(model: Model, Q: jax.Array) -> tuple[TendonStepBound, _Through]:
         return TendonStepBound(z, z, z, z, z, z, zb), _Through(zb, zb)
     plan = _plan(model)
     mov = _moving_ancestors(model)
-    fr = _frames(model, mov)
-    p0, p1, dist = jax.vmap(lambda q: _sample_geometry(model, plan, mov, fr, q))(Q)
+    only = _wrap_bodies(model, mov)  # the frames that the wrap segments read
+    fr = _frames(model, mov, only)
+    p0, p1, dist = jax.vmap(lambda q: _sample_geometry(model, plan, mov, fr, q, only))(Q)
     D = _motion(model, plan, Q, dist).reshape(T, nw, 2)
     D0, D1 = D[..., 0], D[..., 1]
 

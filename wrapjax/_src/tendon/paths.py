@@ -35,6 +35,7 @@ from wrapjax._src.tree.kinematics import (
     Frame,
     body_offsets,
     frame_apply,
+    frame_closure,
     frame_compose,
     frame_plan,
     m_tvec,
@@ -161,38 +162,73 @@ def _divisors(model: Model, pulleys) -> jax.Array:
 
 
 class _Context:
-    """Per-configuration evaluation context: the moving frames at q and, on demand (cached),
-    the world position of each site, the world frame of each surface and the surface-local
-    coordinates of the sites (constant where a site and its surface share a moving frame)."""
+    """Per-configuration evaluation context: on demand (cached), the moving frames at q, the
+    world position of each site, the world frame of each surface and the surface-local
+    coordinates of the sites (constant where a site and its surface share a moving frame).
+
+    Nothing is traced until read: a model of fixed tendons only (length = sum coef * qpos)
+    reads no frame, and the frames computed are only those carrying a site or surface that a
+    tendon reads, and the frames above them (`_tendon_frames`; dog, 62 bodies: the unused
+    frames took 70 % of the trace, and XLA dropped them as dead code)."""
 
     def __init__(self, model: Model, q: jax.Array, batch: tuple[int, ...] = ()):
         self.model = model
+        self.q = q
         self.batch = batch
         self.plan = frame_plan(model)
-        if batch:
+        self.site_frame = tuple(self.plan.frame_of[b] for b in model.site_body)
+        self.surf_frame = tuple(self.plan.frame_of[b] for b in model.wrap_body)
+        self._site_w: dict = {}
+        self._surf_w: dict = {}
+        self._local: dict = {}
+
+    @functools.cached_property
+    def mf(self):
+        model, q = self.model, self.q
+        only = _tendon_frames(model)
+        if self.batch:
             # Batch-last evaluation: XLA:CPU copies cheap arithmetic into every loop that
             # reads it, so each of the many loops reading a frame component re-evaluated the
             # chain of frames above it, sines and cosines of the joint angles included. The
             # joints' sines and cosines are stored once as they are computed, and the finished
             # frames and dof axes once at the end (`materialized`).
-            self.ref = ref = runtime_scalar(q)
-            mf = moving_frames(model, q, store=lambda x: materialized(x, ref))
+            ref = self.ref
+            mf = moving_frames(model, q, store=lambda x: materialized(x, ref), only=only)
             frames, axis, anchor = materialized((mf.frames, mf.dof_axis, mf.dof_anchor), ref)
-            mf = mf._replace(frames=frames, dof_axis=axis, dof_anchor=anchor)
-        else:
-            mf = moving_frames(model, q)
-        self.mf = mf
-        off_p, off_R = body_offsets(model)
-        sb = np.asarray(model.site_body, dtype=np.int64)
-        self.site_frame = tuple(self.plan.frame_of[b] for b in model.site_body)
-        self.site_loc = off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], model.site_pos)
+            return mf._replace(frames=frames, dof_axis=axis, dof_anchor=anchor)
+        return moving_frames(model, q, only=only)
+
+    @functools.cached_property
+    def ref(self) -> jax.Array:
+        """A runtime scalar of q (`compiler.runtime_scalar`) for `materialized`."""
+        return runtime_scalar(self.q)
+
+    @functools.cached_property
+    def _offsets(self):
+        return body_offsets(self.model)
+
+    @functools.cached_property
+    def site_loc(self) -> jax.Array:
+        off_p, off_R = self._offsets
+        sb = np.asarray(self.model.site_body, dtype=np.int64)
+        return off_p[sb] + jnp.einsum("sij,sj->si", off_R[sb], self.model.site_pos)
+
+    @functools.cached_property
+    def _surf_loc(self) -> tuple[jax.Array, jax.Array]:
+        model = self.model
+        off_p, off_R = self._offsets
         wb = np.asarray(model.wrap_body, dtype=np.int64)
-        self.surf_frame = tuple(self.plan.frame_of[b] for b in model.wrap_body)
-        self.surf_loc_p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
-        self.surf_loc_R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
-        self._site_w: dict = {}
-        self._surf_w: dict = {}
-        self._local: dict = {}
+        p = off_p[wb] + jnp.einsum("sij,sj->si", off_R[wb], model.wrap_pos)
+        R = jnp.einsum("sij,sjk->sik", off_R[wb], quat_to_mat(model.wrap_quat))
+        return p, R
+
+    @property
+    def surf_loc_p(self) -> jax.Array:
+        return self._surf_loc[0]
+
+    @property
+    def surf_loc_R(self) -> jax.Array:
+        return self._surf_loc[1]
 
     def site_world(self, s: int) -> tuple:
         if s not in self._site_w:
@@ -233,6 +269,17 @@ class _Context:
         for d in sorted(ds - de):
             c = -w * self.point_jacobian_dot(u, xs, d)
             out[d] = out[d] + c if d in out else c
+
+
+def _tendon_frames(model: Model) -> frozenset:
+    """The moving frames (`frame_plan` indices) that the tendons read: those of the sites a
+    tendon reads (`_used_sites`) and of the surfaces of its wrap and spool segments, and every
+    frame above them."""
+    plan = frame_plan(model)
+    fs = [plan.frame_of[model.site_body[s]] for s in _used_sites(model)]
+    surfs = [w.surface for w in model.wrap_segments] + [s.surface for s in model.spool_segments]
+    fs += [plan.frame_of[model.wrap_body[g]] for g in surfs]
+    return frame_closure(model, fs)
 
 
 def _spool_path(A: tuple, P: tuple, r, sign, ref):

@@ -337,6 +337,19 @@ def frame_plan(model: Model) -> FramePlan:
     return plan
 
 
+def frame_closure(model: Model, frames) -> frozenset:
+    """The frame indices `frames` (of `frame_plan(model)`) and every frame above them (their
+    parent frames up to the world, 0)."""
+    plan = frame_plan(model)
+    out, todo = {0}, [int(f) for f in frames]
+    while todo:
+        f = todo.pop()
+        if f not in out:
+            out.add(f)
+            todo.append(plan.parent_frame[f - 1])
+    return frozenset(out)
+
+
 def vec(a) -> tuple:
     """(..., 3) array -> tuple of its 3 components."""
     return (a[..., 0], a[..., 1], a[..., 2])
@@ -468,7 +481,7 @@ def _normalize4_c(w, x, y, z):
     )
 
 
-def moving_frames(model: Model, q: jax.Array, store=None) -> MovingFrames:
+def moving_frames(model: Model, q: jax.Array, store=None, only=None) -> MovingFrames:
     """World poses of the moving frames (`frame_plan`) and the dofs' world axes at q (nq,)
     (batch: vmap, or q (nq, *batch) with the batch axes last: every output component then has
     the batch shape; the tendon paths' batch-last evaluation uses this). MuJoCo's joint
@@ -479,7 +492,11 @@ def moving_frames(model: Model, q: jax.Array, store=None) -> MovingFrames:
     `store`, if given, is applied to each hinge's (sin, cos) of its angle and to each moving
     frame as they are computed (the identity on values: `compiler.materialized` in the
     batch-last evaluation, so that every frame below reads them instead of recomputing them;
-    with the frames stored too, myolegs' batch-last tendon graph compiles in 7 s, not 20 s)."""
+    with the frames stored too, myolegs' batch-last tendon graph compiles in 7 s, not 20 s).
+
+    `only`, if given, is a set of frame indices closed under `FramePlan.parent_frame` (see
+    `frame_closure`): only those frames and their joints' dofs are computed (the others, and
+    their dofs' entries, are None; the computed ones are the same values)."""
     plan = frame_plan(model)
     off_p, off_R = body_offsets(model)
     dt = model.body_pos.dtype
@@ -492,6 +509,9 @@ def moving_frames(model: Model, q: jax.Array, store=None) -> MovingFrames:
     one, zero = jnp.ones((), dt), jnp.zeros((), dt)
     for k, b in enumerate(plan.frames):
         js = plan.joints[k]
+        if only is not None and k + 1 not in only:
+            frames.append(None)
+            continue
         if model.jnt_type[js[0]] == "free":
             a, d = qadr[js[0]], dadr[js[0]]
             p = (q[a], q[a + 1], q[a + 2])

@@ -1094,7 +1094,10 @@ class _Gathered:
             self.surf_R = mat(_mm(xmat[wb], quat_to_mat(model.wrap_quat)))
             self.dof_axis, self.dof_anchor, self.dof_rot = vec(axis), vec(anchor), pd.dof_rot
             return
-        sf = stacked_moving_frames(model, q, store=lambda x: materialized(x, ref))
+        # Only the frames that the tendons read (`_tendon_frames`; myoarm_bionic_bimanual: 26
+        # of 53); the others' rows are placeholders, never read.
+        only = _tendon_frames(model)
+        sf = stacked_moving_frames(model, q, store=lambda x: materialized(x, ref), only=only)
         P, R, axis, anchor = materialized((sf.p, sf.R, sf.dof_axis, sf.dof_anchor), ref)
         Fp = tuple(P[i] for i in range(3))
         FR = tuple(tuple(R[i, j] for j in range(3)) for i in range(3))

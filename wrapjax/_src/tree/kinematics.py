@@ -766,7 +766,7 @@ def _s_quat_mat(qc: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack(r) for r in _quat_mat_c(w, x, y, z)])
 
 
-def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFrames:
+def stacked_moving_frames(model: Model, q: jax.Array, store=None, only=None) -> StackedFrames:
     """`moving_frames` at q (nq, *batch) (batch axes last) as a `StackedFrames`, computed on
     arrays, level by level down the tree of moving frames (a frame's level is one more than
     its parent frame's): the level's frames from their parents and fixed offsets, then one
@@ -780,7 +780,12 @@ def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFram
 
     `store`, if given, is applied to the joint rows and to every frame stack as computed
     (`compiler.materialized` in the batch-last evaluation: XLA:CPU would otherwise recompute a
-    frame in every loop that reads it, the whole chain above it included)."""
+    frame in every loop that reads it, the whole chain above it included).
+
+    `only`, if given, is a set of frame indices closed under `FramePlan.parent_frame`
+    (`frame_closure`): only those frames and their joints' dofs are computed (the same values);
+    the other frames' rows and their dofs' rows are placeholders (the world frame, and the
+    first dof row computed or zeros), to be left unread."""
     store = store if store is not None else (lambda x: x)
     plan = frame_plan(model)
     q = jnp.asarray(q)
@@ -858,7 +863,9 @@ def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFram
     dof_rot = np.zeros(model.nv, bool)
     nrow = 0
     for lv in range(1, max(level, default=0) + 1):
-        members = [k for k in range(1, nfr) if level[k] == lv]
+        members = [k for k in range(1, nfr) if level[k] == lv and (only is None or k in only)]
+        if not members:  # `only` is closed under parents: no frame below this level either
+            break
         fixed = [k for k in members if jt[plan.joints[k - 1][0]] != "free"]
         free = [k for k in members if jt[plan.joints[k - 1][0]] == "free"]
         parts_p, parts_R = [], []
@@ -930,14 +937,16 @@ def stacked_moving_frames(model: Model, q: jax.Array, store=None) -> StackedFram
     for lv in sorted(lv_p):
         start[lv] = off
         off += lv_p[lv].shape[1]
-    at_level = np.asarray([start[level[k]] + lv_pos[k] for k in range(nfr)], np.int64)
+    at_level = np.asarray(
+        [start[level[k]] + lv_pos[k] if k in lv_pos else 0 for k in range(nfr)], np.int64
+    )
     full = lambda x: jnp.broadcast_to(x, (*x.shape[: x.ndim - nb], *batch))  # noqa: E731
     P = jnp.concatenate([full(lv_p[lv]) for lv in sorted(lv_p)], axis=1)[:, at_level]
     R = jnp.concatenate([full(lv_R[lv]) for lv in sorted(lv_R)], axis=2)[:, :, at_level]
-    if model.nv:
+    if model.nv and dof_a:
         axis = jnp.stack(dof_a, axis=1)[:, dof_where]
         anchor = jnp.stack(dof_c, axis=1)[:, dof_where]
         anchor = jnp.where(col(jnp.asarray(dof_rot))[None], anchor, 0.0)
-    else:
-        axis = anchor = jnp.zeros((3, 0, *batch), dt)
+    else:  # no dofs, or none computed (`only`)
+        axis = anchor = jnp.zeros((3, model.nv, *batch), dt)
     return StackedFrames(P, R, axis, anchor, dof_rot)

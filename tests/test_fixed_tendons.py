@@ -170,6 +170,117 @@ def test_fixed_only_lengths_and_jacobian_equal_mujoco_and_the_formula(fixed_only
 
 
 @pytest.mark.slow
+def _primitives(jaxpr) -> set[str]:
+    """Names of the primitives of a jaxpr and of every jaxpr nested in its equations."""
+    out = set()
+    for eqn in jaxpr.eqns:
+        out.add(eqn.primitive.name)
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, (tuple, list)) else (v,):
+                sub = getattr(sub, "jaxpr", sub)
+                if hasattr(sub, "eqns"):
+                    out |= _primitives(sub)
+    return out
+
+
+def test_fixed_only_traces_no_frames(fixed_only):
+    """A fixed tendon reads no body frame: the traced graphs (one pose, the batch, the state
+    and the rollout) hold no trigonometry of the joint angles (the frames are built lazily)."""
+    m, model = fixed_only
+    Q = jnp.asarray(random_qpos(m, 4, np.random.default_rng(0)))
+    graphs = {
+        "one": lambda: jax.make_jaxpr(lambda q: paths.tendon_kinematics(model, q))(Q[0]),
+        "batch": lambda: jax.make_jaxpr(lambda Q: wj.tendon_kinematics_batch(model, Q))(Q),
+        "state": lambda: jax.make_jaxpr(lambda q: wj.tendon_state(model, q))(Q[0]),
+        "rollout": lambda: jax.make_jaxpr(
+            lambda Q: wj.tendon_rollout(model, Q, wj.tendon_state(model, Q[0]))
+        )(Q),
+    }
+    for name, make in graphs.items():
+        prims = _primitives(make().jaxpr)
+        assert not prims & {"sin", "cos", "atan2", "sqrt"}, (name, prims)
+
+
+# A spatial tendon on one branch (b1 -> b2), a fixed tendon on the joints of another (c1 -> c2,
+# a free body below it): the tendons read the frames of b1 and b2 only.
+BRANCHES_XML = """
+<mujoco model="branches">
+  <worldbody>
+    <body name="b1">
+      <joint name="h1" type="hinge" axis="0 0 1" ref="0.2"/>
+      <geom size="0.05"/>
+      <site name="s0" pos="0 0.1 0"/>
+      <body name="b2" pos="0.3 0 0">
+        <joint name="ball" type="ball"/>
+        <joint name="sl" type="slide" axis="1 0 0"/>
+        <geom size="0.05"/>
+        <site name="s1" pos="0.1 0 0.1"/>
+      </body>
+    </body>
+    <body name="c1" pos="0 1 0">
+      <joint name="h2" type="hinge" axis="0 1 0"/>
+      <geom size="0.05"/>
+      <body name="c2" pos="0.2 0 0">
+        <joint name="h3" type="hinge" axis="1 0 0"/>
+        <geom size="0.05"/>
+      </body>
+    </body>
+    <body name="f" pos="0 -1 0">
+      <freejoint/>
+      <geom size="0.05"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="sp"><site site="s0"/><site site="s1"/></spatial>
+    <fixed name="fx"><joint joint="h2" coef="1.5"/><joint joint="h3" coef="-0.5"/></fixed>
+  </tendon>
+</mujoco>
+"""
+
+
+def test_frame_subsets_equal_the_full_frames():
+    """`moving_frames` / `stacked_moving_frames` on the frames the tendons read
+    (`_tendon_frames`: here b1's and b2's, not c1's, c2's and the free body's) equal the full
+    evaluation on those frames and their dofs, bit for bit, and so do the tendon kinematics."""
+    from wrapjax._src.tree.kinematics import frame_plan, moving_frames, stacked_moving_frames
+
+    m = mujoco.MjModel.from_xml_string(BRANCHES_XML)
+    model = wj.load_mjcf(BRANCHES_XML)
+    plan = frame_plan(model)
+    only = paths._tendon_frames(model)
+    assert only == {0, plan.frame_of[1], plan.frame_of[2]}
+    Q = jnp.asarray(random_qpos(m, 3, np.random.default_rng(1)))
+    dofs = sorted(set().union(*(plan.dofs[f] for f in only)))
+    rows = np.asarray(sorted(only))
+    fr = sorted(only - {0})
+
+    def pick(mf):
+        return (
+            [mf.frames[f] for f in fr],
+            [mf.dof_axis[d] for d in dofs],
+            [mf.dof_anchor[d] for d in dofs],
+        )
+
+    def stack(x):
+        return x.p[:, rows], x.R[:, :, rows], x.dof_axis[:, dofs], x.dof_anchor[:, dofs]
+
+    @jax.jit
+    def frames(Q):
+        full, part = moving_frames(model, Q.T), moving_frames(model, Q.T, only=only)
+        assert [f for f, F in enumerate(part.frames) if F is not None] == fr
+        sf, sp = stacked_moving_frames(model, Q.T), stacked_moving_frames(model, Q.T, only=only)
+        return (pick(full), pick(part)), (stack(sf), stack(sp))
+
+    (a, b), (c, d) = frames(Q)
+    for x, y in ((a, b), (c, d)):
+        for u, v in zip(jax.tree.leaves(x), jax.tree.leaves(y), strict=True):
+            np.testing.assert_array_equal(u, v)
+    L_mj, J_mj = mujoco_tendons(m, np.asarray(Q))
+    k = wj.tendon_kinematics_batch(model, Q)
+    np.testing.assert_allclose(k.lengths.length, L_mj, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(k.jacobian, J_mj, rtol=1e-9, atol=1e-10)
+
+
 def test_mixed_lengths_and_jacobian_equal_mujoco_on_every_path(mixed):
     """The unrolled batch (dense and sparse), and the gathered evaluation (forced; one pose
     and the chunked batch, dense and sparse)."""

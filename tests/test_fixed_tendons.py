@@ -169,7 +169,6 @@ def test_fixed_only_lengths_and_jacobian_equal_mujoco_and_the_formula(fixed_only
     ]  # fmt: skip
 
 
-@pytest.mark.slow
 def _primitives(jaxpr) -> set[str]:
     """Names of the primitives of a jaxpr and of every jaxpr nested in its equations."""
     out = set()
@@ -281,6 +280,7 @@ def test_frame_subsets_equal_the_full_frames():
     np.testing.assert_allclose(k.jacobian, J_mj, rtol=1e-9, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_mixed_lengths_and_jacobian_equal_mujoco_on_every_path(mixed):
     """The unrolled batch (dense and sparse), and the gathered evaluation (forced; one pose
     and the chunked batch, dense and sparse)."""

@@ -117,6 +117,7 @@ def test_second_direct_call_compiles_nothing_tendon(spool, name):
     assert seen == [], f"{name}: {seen.count(TRACE)} traces, {seen.count(COMPILE)} compiles"
 
 
+@pytest.mark.compile_budget(80)  # the first call: the program and eager setup (paper robot)
 @pytest.mark.parametrize("name", ROBOT_CALLS)
 def test_second_direct_call_compiles_nothing_link_robot(name):
     first = _robot_calls(np.linspace(0.0, 3.0, 40))[name]

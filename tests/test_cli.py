@@ -210,6 +210,7 @@ def test_unreadable_paths_are_one_line_errors(capsys, tmp_path, monkeypatch):
     assert err == f"wrapjax rollout: error: {csv}: Permission denied\n"
 
 
+@pytest.mark.slow
 def test_rollout_cli_extra_columns_match_api(capsys, tmp_path):
     """--jacobian, --leave-point and --pitch: 1-based names, the API's numbers."""
     toml = _robot_file(tmp_path)

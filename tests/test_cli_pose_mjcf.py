@@ -96,6 +96,7 @@ def test_cli_pose_mjcf_json_numbered_header(elbow_lengths, capsys):
     np.testing.assert_array_equal([w["side"] for w in doc["wraps"]], ro.side.T)
 
 
+@pytest.mark.slow
 def test_cli_pose_mjcf_bad_files_named(elbow_lengths, capsys, tmp_path):
     model, Q, ro, named, numbered, d = elbow_lengths
     missing = tmp_path / "missing.csv"

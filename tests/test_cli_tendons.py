@@ -168,6 +168,7 @@ def test_flip_model_json_matches_api_mujoco_and_counts(capsys, flip_file, tmp_pa
     assert (tmp_path / "flip_sweep_hinge.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_flip_model_csv_equals_json_and_summary_on_stderr(capsys, flip_file, tmp_path):
     code, out, err = run_cli(capsys, [str(flip_file), "--samples", str(N_FLIP), "--no-plots"])
     assert code == 0, err

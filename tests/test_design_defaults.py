@@ -143,6 +143,7 @@ def test_cone_target_home_rule_where_a_cable_cuts_the_link():
     np.testing.assert_array_equal(np.asarray(flat.state0(robot).lam), lam_I)
 
 
+@pytest.mark.slow
 @pytest.mark.compile_budget(120)  # eager calls (one small program per op): the default rule
 def test_cone_target_from_a_given_state_and_explicit_directions():
     robot = rig(6)
@@ -162,6 +163,7 @@ def test_cone_target_from_a_given_state_and_explicit_directions():
     np.testing.assert_array_equal(design.paper_task().target.lam0, [-1, 0, 1, 0])
 
 
+@pytest.mark.slow
 def test_three_cables_refuse_the_closure_objectives():
     robot = rig(3)
     target = design.cone_target(20.0, robot=robot, count=5)
@@ -252,6 +254,7 @@ def test_large_learning_rate_keeps_the_best_design(tmp_path):
     assert "optimised design" not in text  # nothing improved on the start
 
 
+@pytest.mark.slow
 def test_default_learning_rate_scales_with_the_robot():
     """The closure objective is invariant under a change of length unit, so are the iterates.
 

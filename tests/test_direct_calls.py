@@ -101,7 +101,7 @@ TENDON_CALLS = [
     "tendon_rollout", "tendon_rollout_max_step", "tendon_kinematics_batch",
     "tendon_kinematics_batch_sparse", "tendon_state", "tendon_step_certificate",
     "tendon_step_bound", "body_poses", "tendon_pose_from_lengths",
-    "tendon_pose_from_lengths_held",
+    pytest.param("tendon_pose_from_lengths_held", marks=pytest.mark.slow),
     *(pytest.param(n, marks=pytest.mark.slow) for n in SLOW_CALLS),
 ]  # fmt: skip
 ROBOT_CALLS = ["rollout", "rollout_substeps", "step", "pose_kinematics"]

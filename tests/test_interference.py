@@ -223,6 +223,7 @@ def test_segment_distance_symmetric_and_against_sampling():
         assert ref - bound - 1e-12 <= D[k] <= ref + 1e-12
 
 
+@pytest.mark.slow
 def test_surface_distance_periodic_images_many_turns():
     """Two long parallel-ish unrolled segments several periods apart along s: the lattice
     choice finds the nearest image (brute force over images k = -20..20)."""
@@ -645,6 +646,7 @@ def test_finite_at_the_limits_and_gradients():
     assert np.all(np.isfinite(np.asarray(gB))) and np.all(np.isfinite(np.asarray(gP)))
 
 
+@pytest.mark.slow
 def test_float32():
     robot, state = scene(
         1.0, [("free", 0.0, 10.0, (40.0, 0.0, 10.0)), ("wrap", 1.0, 12.0, 1, 2.0, 0.3, 20.0)]

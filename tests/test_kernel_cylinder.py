@@ -300,6 +300,7 @@ def test_limits_no_nan():
     assert bool(pa.valid) and bool(pa.degenerate)
 
 
+@pytest.mark.slow
 def test_float32():
     rng = np.random.default_rng(8)
     p0 = _points(rng, 50, 1.05 * R, 3.0)
@@ -340,6 +341,7 @@ def _edge_circle_cases(rng, r):
     return np.concatenate([np.asarray(x, float).reshape(-1, 4) for x in rows])
 
 
+@pytest.mark.slow
 def test_one_atan2_angle_equals_the_sum_of_three():
     """`_wrap_arg` = s Delta - gamma0 - gamma1 modulo 2 pi (NumPy: three arctan2), at random
     and at the branch edges; its derivative is the sum's (closed forms in NumPy)."""
@@ -406,6 +408,7 @@ def test_sign_logic_choice_equals_the_atan2_rule():
         assert 0.1 < want_wraps.mean() < 0.9
 
 
+@pytest.mark.slow
 def test_atan2_fusible_accuracy_signs_and_derivative():
     """`numerics.atan2_fusible` vs NumPy's arctan2: within a few ulp in float64 and float32
     (incl. the octant edges, signed zeros, +-pi), and its JVP is the closed form."""

@@ -126,6 +126,7 @@ def random_trajectory(rng, T):
     return rot("z", yaw) @ rot("y", pitch) @ rot("x", roll)
 
 
+@pytest.mark.slow
 def test_random_robots_and_trajectories():
     rng = np.random.default_rng(9)
     changes = turns = 0

@@ -47,12 +47,14 @@ def test_regions_consistent(cont, enum):
     assert cont.fractions["recovered"] > 0  # the paper's point: wrapping recovers poses
 
 
+@pytest.mark.slow
 def test_conventional_subset_of_wrapping_paper(enum):
     # Over all wrap branches, the straight (free) cables are one admissible option.
     assert np.all(enum.wrapping[enum.conventional])
     assert enum.fractions["wrapping"] >= enum.fractions["conventional"]
 
 
+@pytest.mark.slow
 def test_chunked_equals_unchunked(paper, cont):
     robot, s0 = paper
     small = workspace(robot, tilt_grid(**GRID), state0=s0, progress=False, chunk_size=20)

@@ -59,6 +59,7 @@ def _same(a, b):
     assert a.summary() == b.summary()
 
 
+@pytest.mark.slow
 def test_round_trip_both_modes(results, tmp_path):
     robot, s0, cont, enum = results
     for res, name in ((cont, "c.npz"), (enum, "e.npz")):

@@ -103,6 +103,7 @@ def test_myolegs_float32_batch_equals_mujoco_row_by_row(tmp_path):
     assert relb[okb].max() < 1e-4, relb[okb].max()
 
 
+@pytest.mark.slow
 def test_a_late_import_warns():
     """Started backend first, wrapjax second: the flags cannot act, and wrapjax says so."""
     code = (

@@ -12,6 +12,10 @@ import reference_wrap_numpy as ref
 from wrapjax._src.kernels import sphere as sph
 from wrapjax._src.kernels.surface import SURFACE_KERNELS, WrapSegmentState, initial_state
 
+# These tests call the kernel eagerly (op by op, as a user's NumPy-style code would): each
+# op is one small XLA program, so they compile more, and faster, than a jitted test.
+pytestmark = pytest.mark.compile_budget(120)
+
 R = 0.7
 N_MUJOCO = 2000
 TWO_PI = 2.0 * np.pi

@@ -111,13 +111,14 @@ def run_child(argv: list[str], timeout: float, env: dict | None = None) -> dict:
 
 
 def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo; else platform.processor(), else "unknown")."""
     try:
         for line in open("/proc/cpuinfo"):
             if line.startswith("model name"):
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor()
+    return platform.processor() or "unknown"
 
 
 def loadavg() -> str:

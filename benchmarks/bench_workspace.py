@@ -26,10 +26,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
+
+from _cold import cpu_model  # benchmarks/ (the script's folder) is on sys.path
 
 _CHILD = r"""
 import json, resource, sys, time
@@ -104,16 +105,6 @@ print(json.dumps(row))
 """
 
 
-def _cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def run(
     sizes=(10**5,),
     smoke: bool = False,
@@ -154,7 +145,7 @@ def run(
             if "rollout_poses_per_s" in r:
                 r["workspace_over_rollout"] = r["poses_per_s"] / r["rollout_poses_per_s"]
             r.update(
-                cpu=_cpu_model(),
+                cpu=cpu_model(),
                 cores=os.cpu_count(),
                 loadavg_before=before,
                 loadavg_after=os.getloadavg(),

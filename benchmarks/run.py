@@ -55,6 +55,7 @@ sys.path.insert(0, str(HERE))
 
 import _mujoco_peer  # noqa: E402
 import _numpy_peer  # noqa: E402
+from _cold import cpu_model  # noqa: E402
 from _poses import random_rotations, rotations_to_quat  # noqa: E402
 
 import wrapjax  # noqa: E402
@@ -520,14 +521,7 @@ def bench_workspace(smoke):
 
 
 def machine_info():
-    cpu = platform.processor()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     vers = {
         "python": platform.python_version(),
         "jax": jax.__version__,

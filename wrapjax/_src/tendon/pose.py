@@ -598,23 +598,34 @@ def tendon_pose_from_lengths(
         TendonPoseInputError: (a ValueError) on wrong shapes, non-finite or non-positive
             lengths, a bad guess or state, or bad options, before tracing; names the argument.
     """
-    _check_model(model)
-    _check_lengths(model, lengths, "lengths", 1)
-    _check_state(model, state, "state")
-    _check_q(model, q_guess, "q_guess")
-    options = _options(iterations, residual_tol, length_std)
-    dt = model.body_pos.dtype
+    (lengths, state, q_guess), options = _checked(
+        model, (lengths, "lengths", 1), (state, "state"), (q_guess, "q_guess"),
+        iterations, residual_tol, length_std,
+    )  # fmt: skip
     return _pose(
         model,
-        jnp.asarray(lengths, dt),
-        TendonState(*(jnp.asarray(f) for f in state)),
-        jnp.asarray(q_guess, dt),
+        lengths,
+        state,
+        q_guess,
         options.residual_tol,
         options.length_std,
         max_step_rad,
         transitions=transitions,
         iterations=options.iterations,
     )
+
+
+def _checked(model, lengths, state, q, iterations, residual_tol, length_std):
+    """The solvers' inputs checked (each given with its argument name; lengths with their
+    number of axes) and as arrays of the model's dtype, and the `SolverOptions`."""
+    (L, l_name, ndim), (s, s_name), (q, q_name) = lengths, state, q
+    _check_model(model)
+    _check_lengths(model, L, l_name, ndim)
+    _check_state(model, s, s_name)
+    _check_q(model, q, q_name)
+    dt = model.body_pos.dtype
+    arrays = jnp.asarray(L, dt), TendonState(*(jnp.asarray(f) for f in s)), jnp.asarray(q, dt)
+    return arrays, _options(iterations, residual_tol, length_std)
 
 
 # Module-level jits of the solvers (after the checks): compiled once per model structure,
@@ -677,17 +688,14 @@ def tendon_track(
     Raises:
         TendonPoseInputError: on bad input (named), before tracing.
     """
-    _check_model(model)
-    _check_lengths(model, L, "L", 2)
-    _check_state(model, state0, "state0")
-    _check_q(model, q0, "q0")
-    options = _options(iterations, residual_tol, length_std)
-    dt = model.body_pos.dtype
+    (L, state0, q0), options = _checked(
+        model, (L, "L", 2), (state0, "state0"), (q0, "q0"), iterations, residual_tol, length_std
+    )
     return _track(
         model,
-        jnp.asarray(L, dt),
-        TendonState(*(jnp.asarray(f) for f in state0)),
-        jnp.asarray(q0, dt),
+        L,
+        state0,
+        q0,
         options.residual_tol,
         options.length_std,
         max_step_rad,

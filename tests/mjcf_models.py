@@ -129,3 +129,16 @@ SPOOL_XML = f"""
 LO, HI, N = -2.5, 9.0, 161
 THETA_IN = -2.0 * math.asin(R_POST / R_SITE)
 THETA_TURN = math.pi + 2.0 * math.acos(R_POST / R_SITE)
+
+
+def model_kwargs(model, *extra: str) -> dict:
+    """`wj.Model(**model_kwargs(model, ...))` rebuilds `model` from its bodies, joints, sites,
+    wrap surfaces, pulleys, tendons and names, plus the `extra` fields (e.g. "fixed_coef",
+    "spool_angle"); the fields left out take the constructor's defaults. For refusal tests
+    that change one field."""
+    names = ["body_parent", "body_pos", "body_quat", "jnt_type", "jnt_body", "jnt_axis"]
+    names += ["jnt_pos", "jnt_range", "jnt_limited", "qpos0", "site_body", "site_pos"]
+    names += ["site_quat", "wrap_type", "wrap_body", "wrap_pos", "wrap_quat", "wrap_radius"]
+    names += ["pulley_divisor", "tendons", *extra, "body_names", "jnt_names"]
+    names += ["site_names", "wrap_names", "tendon_names"]
+    return {n: getattr(model, n) for n in names}

@@ -20,6 +20,7 @@ from test_tendon import central_fd_jacobian, mujoco_tendons
 from test_tree import random_qpos
 
 import wrapjax as wj
+from tests.mjcf_models import model_kwargs
 from wrapjax._src.kernels.surface import WrapSegmentState
 from wrapjax._src.tendon import paths
 from wrapjax._src.tendon.pose import _check_lengths
@@ -413,18 +414,9 @@ def test_save_mjcf_round_trip(mixed, tmp_path):
     assert wj.mjcf_xml(back) == text
 
 
-def _model_kwargs(model):
-    names = ["body_parent", "body_pos", "body_quat", "jnt_type", "jnt_body", "jnt_axis"]
-    names += ["jnt_pos", "jnt_range", "jnt_limited", "qpos0", "site_body", "site_pos"]
-    names += ["site_quat", "wrap_type", "wrap_body", "wrap_pos", "wrap_quat", "wrap_radius"]
-    names += ["pulley_divisor", "tendons", "fixed_coef", "body_names", "jnt_names"]
-    names += ["site_names", "wrap_names", "tendon_names"]
-    return {n: getattr(model, n) for n in names}
-
-
 def test_bad_fixed_tendons_are_refused_by_name(fixed_only):
     _, model = fixed_only
-    kw = _model_kwargs(model)
+    kw = model_kwargs(model, "fixed_coef")
     wj.Model(**kw)  # as loaded: valid
     J = PathElement
     cases = [

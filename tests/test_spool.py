@@ -16,6 +16,7 @@ import pytest
 from test_tendon import mujoco_tendons
 
 import wrapjax as wj
+from tests.mjcf_models import model_kwargs
 from wrapjax._src.tendon import paths
 from wrapjax._src.tree.model import PathElement
 
@@ -272,18 +273,9 @@ def test_spool_with_idlers_is_refused_by_name():
     assert "geom 1 ('idler')" in msg and "fairlead site directly after the spool" in msg
 
 
-def _kwargs(model):
-    names = ["body_parent", "body_pos", "body_quat", "jnt_type", "jnt_body", "jnt_axis"]
-    names += ["jnt_pos", "jnt_range", "jnt_limited", "qpos0", "site_body", "site_pos"]
-    names += ["site_quat", "wrap_type", "wrap_body", "wrap_pos", "wrap_quat", "wrap_radius"]
-    names += ["pulley_divisor", "tendons", "spool_angle", "body_names", "jnt_names"]
-    names += ["site_names", "wrap_names", "tendon_names"]
-    return {n: getattr(model, n) for n in names}
-
-
 def test_malformed_spools_are_refused_by_name(spools):
     _, model, *_ = spools
-    kw = _kwargs(model)
+    kw = model_kwargs(model, "spool_angle")
     wj.Model(**kw)  # as loaded: accepted
     site = {n: i for i, n in enumerate(model.site_names)}
 
